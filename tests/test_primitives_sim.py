@@ -79,8 +79,6 @@ def test_swing_reaches_its_angles_within_the_speed_limits_and_logs_clamps(cache)
     cell.close()
 
 
-@pytest.mark.xfail(strict=False, reason="known: in this seeded scene the support grasps and the main regrasps, but the "
-                   "harness slips out of the main gripper when the support lets go (see docs/closed-loop.md)")
 def test_regrasp_moves_the_grasp_toward_the_middle_of_the_harness(cache):
     cell = SimCell.create("medium", n=1, seed=0, cache_dir=cache)
     trunk = _trunk(cell)
@@ -147,3 +145,23 @@ def test_runner_resumes_after_a_kill_without_losing_finished_attempts(cache, tmp
     assert recs[0] == first[0]
     assert [r["attempt"] for r in read_records(out)] == [0, 1]
     json.loads(out.read_text().splitlines()[-1])
+
+
+def test_contact_guard_trips_on_a_change_of_the_wrist_force_not_on_its_offset():
+    from harnesspick.devices.interfaces import WrenchSample
+    from harnesspick.primitives.regrasp import ContactGuard
+
+    class Stream:  # a scripted wrist sensor: a constant 6.8 N offset (hand weight after re-orientation)
+        def __init__(self):
+            self.f = np.array([0.0, 6.8, 0.0])
+
+        def latest(self):
+            return WrenchSample(0.0, self.f.copy(), np.zeros(3))
+
+    s = Stream()
+    g = ContactGuard(s, 3.0)
+    assert not g()
+    s.f = s.f + [0.0, 2.5, 0.0]
+    assert not g()  # 2.5 N change: below the threshold
+    s.f = s.f + [2.0, 0.0, 0.0]  # |(2.0, 2.5, 0)| = 3.2 N
+    assert g() and g.hit and "changed by" in g.reason

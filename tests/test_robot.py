@@ -11,6 +11,7 @@ from harnesspick.sim.engine import Simulation
 from harnesspick.sim.ft_sensor import FTSensorConfig, SimForceTorqueSensor
 from harnesspick.sim.robot import SimRobot
 from harnesspick.sim.robot_model import (
+    HELD_CONTYPE,
     ROBOT_CONAFFINITY,
     ROBOT_CONTYPE,
     RobotConfig,
@@ -343,3 +344,43 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out = np.zeros(4)
     mujoco.mju_mulQuat(out, a, b)
     return out
+
+
+def test_grasp_constraint_centres_the_cable_and_replaces_the_pad_contacts_until_released():
+    cable = (0.40, -0.18, 0.80)
+    m = _capsule_scene(cable)
+    sim, robot = _robot(m)
+    arm, grip = robot.right, robot.right_gripper
+    grip.open()
+    grasp = np.array(cable) - sim.data.body("WAIST").xpos
+    # 3 mm off the jaws' mid-plane along the closing axis (tool y): the closing jaws meet the cable unevenly
+    off = np.array([0.0, 0.003, 0.0])
+    assert arm.move_tool(Pose(grasp + [0.0, 0.0, 0.10] + off, TOOL_DOWN)).completed
+    assert arm.move_tool(Pose(grasp + off, TOOL_DOWN), speed_scale=0.3).completed
+    grip.close()
+    body = m.body("cable").id
+    assert grip.held_body == body
+    sim.data.eq_active[m.equality("cable_hold").id] = 0  # free the cable: only the grasp holds it now
+    geoms = np.flatnonzero(m.geom_bodyid == body)
+    assert set(m.geom_contype[geoms]) == {HELD_CONTYPE}  # no robot contacts while the constraint holds it
+    robot.hold(0.3)
+    in_hand = sim.data.xmat[m.body("RHAND").id].reshape(3, 3).T @ (
+        sim.data.xpos[body] - sim.data.xpos[m.body("RHAND").id])
+    assert abs(in_hand[1]) < 1e-3  # on the jaws' mid-plane (hand y = closing axis)
+    grip.open()
+    assert grip.held_body is None
+    robot.hold(0.5)  # falls out of the open jaws; touches the robot again once clear of the hand
+    assert set(m.geom_contype[geoms]) == {1} and set(m.geom_conaffinity[geoms]) == {1}
+
+
+def test_roll_pi_turns_a_tool_pose_about_its_own_approach_axis():
+    from scipy.spatial.transform import Rotation
+
+    from harnesspick.primitives.transport import _roll_pi
+
+    for k in range(5):
+        r = Rotation.random(random_state=k)
+        q = np.roll(r.as_quat(), 1)
+        f = Rotation.from_quat(np.roll(_roll_pi(q), -1)).as_matrix()
+        m = r.as_matrix()
+        assert np.allclose(f[:, 2], m[:, 2]) and np.allclose(f[:, 0], -m[:, 0]) and np.allclose(f[:, 1], -m[:, 1])

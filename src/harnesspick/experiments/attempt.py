@@ -135,16 +135,30 @@ def _jsonable(x: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(x).__name__}")
 
 
+def _start_video(cell: Any, path: Path) -> Any:
+    """A recorder on the cell's simulation, or None (with a warning) where it cannot render."""
+    import warnings
+
+    from harnesspick.sim.video import VideoRecorder
+
+    try:
+        return VideoRecorder(cell.sim, path)
+    except RuntimeError as e:
+        warnings.warn(f"no video: {e}", stacklevel=3)
+        return None
+
+
 def run_attempts(
     method_name: str, n: int, out: str | Path, *, harness: str = "medium", n_objects: int = 5, seed: int = 0,
     task: Task = "standard", cfg: PolicyConfig | None = None, cache_dir: str | Path | None = None,
     on_record: Callable[[dict, AttemptResult | None], None] | None = None, plot_dir: str | Path | None = None,
-    cell_factory: Callable[..., Any] | None = None,
+    cell_factory: Callable[..., Any] | None = None, video_dir: str | Path | None = None,
 ) -> list[dict]:
     """Run attempts 0..n-1 of a registered method, appending records to the JSONL ``out``; resume if it exists.
 
     ``on_record(record, result)`` is called per attempt (``result`` None for ones read back on resume); with
-    ``plot_dir`` a force plot ``attempt_XXX.png`` is written per attempt.
+    ``plot_dir`` a force plot ``attempt_XXX.png`` is written per attempt, with ``video_dir`` a video
+    ``attempt_XXX.mp4`` (skipped, with a warning, where no offscreen OpenGL is available).
     """
     from harnesspick.sim.cell import SimCell
 
@@ -179,7 +193,14 @@ def run_attempts(
                 cell.robot.hold(0.0)
         meta = {"task": task, "harness": harness, "n_objects": n_objects,
                 "bin_seed": seed + i if task == "standard" else seed}
-        rec, res = attempt_record(method, cell, i, meta)
+        video = _start_video(cell, Path(video_dir) / f"attempt_{i:03d}.mp4") if video_dir is not None else None
+        try:
+            rec, res = attempt_record(method, cell, i, meta)
+        finally:
+            if video is not None:
+                video_path = video.close()
+        if video is not None and video_path is not None:
+            rec["video"] = str(video_path)
         if plot_dir is not None:
             from harnesspick.sim.plots import save_force_plot
 

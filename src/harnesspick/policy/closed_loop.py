@@ -318,7 +318,8 @@ class ClosedLoop:
                                support_below=rc.support_below, support_approach=rc.support_approach, pull=rc.pull,
                                main_backoff=rc.main_backoff, main_below=rc.main_below, speed=rc.speed,
                                settle=rc.torque_settle, window=rc.torque_window, min_width=rc.min_width,
-                               support_min_width=rc.support_min_width,
+                               support_min_width=rc.support_min_width, contact_force=rc.contact_force,
+                               search=rc.search, approach_speed=rc.approach_speed,
                                end_pose=None, f_max=c.thresholds.f_max, main_via=rc.main_via,
                                support_via=rc.support_via))
         r.n_regrasp += 1

@@ -82,6 +82,13 @@ class RegraspConfig(_Model):
     pull: float = Field(0.08, ge=0, description="support pulls the harness up by this much")
     main_backoff: float = Field(0.10, gt=0, description="main arm backs off along -x by this much")
     main_below: float = Field(0.10, gt=0, description="main regrasps this far below the support TCP")
+    contact_force: float = Field(
+        3.0, gt=0, description="a guarded approach backs out when the main wrist force changes by this much (N)"
+    )
+    search: tuple[float, ...] = Field(
+        (0.0, 0.02, -0.02), min_length=1, description="jaw-axis offsets (m) tried in turn by the guarded approaches"
+    )
+    approach_speed: float = Field(0.1, gt=0, le=1, description="speed scale of the guarded approaches")
     speed: float = Field(0.5, gt=0, le=1)
     max_regrasps: int = Field(2, ge=0, description="regrasps per attempt at most")
     min_width: float = Field(0.002, ge=0, description="a closed gripper narrower than this holds nothing")
@@ -109,10 +116,21 @@ class CellPoses(_Model):
     goal_bin_center: Vec3 = (0.12, -0.52, -0.30)
     goal_bin_size: Vec3 = (0.28, 0.28, 0.12)
     safe_clearance: float = Field(0.10, description="approach height above the main bin rim")
-    lift_height: float = Field(0.22, description="TCP z after the lift (Algorithm 1's 'Lift')")
+    lift_height: float = Field(
+        0.40,
+        description="TCP z after the lift (Algorithm 1's 'Lift'): 0.60 m above the main bin floor, as the original"
+        " lifted to z 0.600 about 0.55 m above its bin (original-code-facts sec. 3); lower, a 0.74 m harness held"
+        " near an end still lies over the bin rim and is dragged back into the bin during transport (measured at"
+        " 0.22 m)",
+    )
     lift_xy: tuple[float, float] = Field((0.33, -0.25), description="re-lifts go back above the bin here")
-    transport: Vec3 = Field((0.14, -0.50, 0.22), description="TCP above the goal bin at the end of Transport")
-    put_height: float = Field(0.02, description="TCP z where the harness is released over the goal bin")
+    transport: Vec3 = Field((0.12, -0.52, 0.40), description="TCP above the goal bin centre at the end of Transport")
+    put_height: float = Field(
+        -0.10,
+        description="TCP z where the harness is released: 8 cm above the goal bin rim, so a hanging harness is lowered"
+        " onto the bin floor and coils there before the jaws open (released from 0.02 m, 0.38 m above the floor, a"
+        " harness bounced partly out of the 28 cm bin)",
+    )
     put_back_height: float = Field(0.05, description="TCP z where a put-back releases over the main bin")
 
 

@@ -13,13 +13,19 @@ cell's reach):
    (``support_below``) from the side and closes;
 4. main opens and backs off along -x; support pulls up by ``pull``;
 5. main comes in below the support gripper (``main_below``) and closes;
+
+Steps 3 and 5 are force-guided searches: a curly cable does not hang straight below the gripper, so each approach
+runs slowly (``approach_speed``) under a :class:`ContactGuard` on the main wrist sensor (the main arm holds the
+cable in step 3 and touches it in step 5); when a finger meets the cable (the force changes by ``contact_force``)
+or the jaws close on nothing, the arm backs out and tries the next offset along its jaw axis (``search``).
+``bench/bench_regrasp.py`` measures how often this moves the grasp toward the middle (docs/closed-loop.md).
 6. support opens, retreats, returns to its start joints; main returns to its start joints (tool down), then to
    the end pose if given.
 
-The support's "grasped nothing" test uses ``support_min_width`` (default 0.5 mm): in the simulation a cable held
-by the support's weld-limited grasp is squeezed to about 1 mm, so the main arm's 2 mm bound would miss it.
-Each step can fail and the log says which: IK/motion failures, "support grasped nothing", "main regrasp grasped
-nothing". When the support has it but the main misses, the support lets go over the bin (a regrasp failure).
+"Grasped nothing" is a closed width below ``min_width`` (main) / ``support_min_width`` (support). Each step can
+fail and the log says which: IK/motion failures, contacts at every offset, "support grasped nothing", "main regrasp
+grasped nothing". When the support has it but the main misses, the support lets go over the bin (a regrasp
+failure).
 """
 
 from __future__ import annotations
@@ -63,19 +69,40 @@ def _torque(arm: Arm, ft: ForceTorqueSensor, settle: float, window: float) -> np
     return np.mean(np.asarray(s, float), axis=0)
 
 
+class ContactGuard:
+    """Stops a motion when the wrist force changes by more than ``threshold`` (N) from its value at the start: a
+    finger pushing the cable that the other gripper (or the main one) holds. The main arm's sensor feels both arms'
+    contacts with the harness while the main gripper or the support holds it."""
+
+    def __init__(self, ft: ForceTorqueSensor, threshold: float):
+        self.ft, self.threshold = ft, threshold
+        self.f0 = np.asarray(ft.latest().force, float)
+        self.hit = False
+        self.reason = ""
+
+    def __call__(self) -> bool:
+        f = np.asarray(self.ft.latest().force, float)
+        dv = float(np.linalg.norm(f - self.f0))
+        if dv > self.threshold:
+            self.hit, self.reason = True, f"contact: wrist force changed by {dv:.1f} N"
+        return self.hit
+
+
 def regrasp(
     main: Arm, main_gripper: Gripper, support: Arm, support_gripper: Gripper, ft: ForceTorqueSensor,
     handover: Sequence[float] = (0.40, -0.25, 0.20), *, support_below: float = 0.12, support_approach: float = 0.14,
-    support_depth: float = 0.025, tip_offset: float = 0.015, main_depth: float = 0.035,
-    pull: float = 0.08, main_backoff: float = 0.10, main_below: float = 0.04, speed: float = 0.5,
+    support_depth: float = 0.02, tip_offset: float = 0.015, main_depth: float = 0.02,
+    pull: float = 0.08, main_backoff: float = 0.10, main_below: float = 0.10, speed: float = 0.5,
     settle: float = 0.6, window: float = 0.5, metric: str = "mz", min_width: float = 0.002,
-    support_min_width: float = 0.0005,
+    support_min_width: float = 0.0005, contact_force: float = 3.0, search: Sequence[float] = (0.0, 0.02, -0.02),
+    approach_speed: float = 0.1,
     end_pose: Pose | None = None, f_max: float = 25.0,
     main_via: Sequence[float] | None = MAIN_VIA, support_via: Sequence[float] | None = SUPPORT_VIA,
 ) -> PrimitiveLog:
     """Dual-arm regrasp; returns a log whose ``ok`` says whether the main gripper holds something new."""
     params = {"handover": [float(x) for x in handover], "support_below": support_below, "pull": pull,
-              "main_backoff": main_backoff, "main_below": main_below, "metric": metric, "speed": speed}
+              "main_backoff": main_backoff, "main_below": main_below, "metric": metric, "speed": speed,
+              "contact_force": contact_force, "search": [float(x) for x in search], "approach_speed": approach_speed}
     log = PrimitiveLog("regrasp", params)
     guard = ForceGuard(ft, None, f_max).begin()
     support_home = np.asarray(support.joint_positions(), float)
@@ -89,12 +116,19 @@ def regrasp(
         log.forces = guard.samples()
         return log
 
-    def go(arm: Arm, p: Sequence[float], q: np.ndarray, label: str, linear: bool) -> bool:
-        res = arm.move_tool(Pose(np.asarray(p, float), q), speed_scale=speed, monitor=guard, linear=linear)
+    def go(arm: Arm, p: Sequence[float], q: np.ndarray, label: str, linear: bool,
+           contact: ContactGuard | None = None) -> bool:
+        def monitor() -> bool:
+            return guard() or (contact is not None and contact())
+
+        v = approach_speed if contact is not None else speed  # guarded approaches are slow: 20 Hz samples
+        res = arm.move_tool(Pose(np.asarray(p, float), q), speed_scale=v, monitor=monitor, linear=linear)
         if not res.completed and not guard.safety and linear and "IK" in res.reason:
-            res = arm.move_tool(Pose(np.asarray(p, float), q), speed_scale=speed, monitor=guard, linear=False)
+            res = arm.move_tool(Pose(np.asarray(p, float), q), speed_scale=v, monitor=monitor, linear=False)
         log.motions.append(res)
-        steps.append(f"{label}: {'ok' if res.completed else res.reason}")
+        why = f"{res.reason}: {guard.reason}" if guard.safety else (
+            f"{res.reason}: {contact.reason}" if contact is not None and contact.hit else res.reason)
+        steps.append(f"{label}: {'ok' if res.completed else why}")
         return res.completed
 
     def retreat_support() -> None:
@@ -149,19 +183,40 @@ def regrasp(
         log.motions.append(support.move_joints(np.asarray(support_via, float), speed_scale=speed, monitor=guard))
     # The harness hangs from the main fingertips (``tip_offset`` ahead of its TCP); the support goes
     # ``support_depth`` past that line so the cable sits deep between its jaws, not at the fingertips.
+    # Force-guided search: a curly cable does not hang straight, so the support comes in at offsets along its jaw
+    # axis (x) in turn; a finger that meets the cable shows on the main wrist (the main holds it), so it backs out.
     xs, ys = mp[0] + tip_offset, mp[1] - support_depth
-    if not go(support, (xs, ys + support_approach + support_depth, z_s), SUPPORT_HORIZONTAL, "support to pre-grasp",
-              False):
-        support.move_joints(support_home, speed_scale=speed)
-        return fail("support arm cannot reach below the main gripper")
-    if not go(support, (xs, ys, z_s), SUPPORT_HORIZONTAL, "support in", True):
+    got = False
+    tries: list[str] = []
+    for k, off in enumerate(search):
+        pre = (xs + off, ys + support_approach + support_depth, z_s)
+        if not go(support, pre, SUPPORT_HORIZONTAL, f"support to pre-grasp ({off * 1000:+.0f} mm)", k > 0):
+            tries.append(f"{off * 1000:+.0f} mm: cannot reach")
+            if guard.safety:
+                break
+            continue
+        contact = ContactGuard(ft, contact_force)
+        if not go(support, (xs + off, ys, z_s), SUPPORT_HORIZONTAL, "support in", True, contact):
+            tries.append(f"{off * 1000:+.0f} mm: " + (contact.reason if contact.hit else "cannot move in"))
+            if guard.safety:
+                break
+            go(support, pre, SUPPORT_HORIZONTAL, "support backs out", True)
+            continue
+        support_gripper.close()
+        if support_gripper.width() >= support_min_width:
+            got = True
+            break
+        steps.append("support grasped nothing")
+        tries.append(f"{off * 1000:+.0f} mm: support grasped nothing")
+        support_gripper.open()
+        go(support, pre, SUPPORT_HORIZONTAL, "support backs out", True)
+    if not got:
         retreat_support()
-        return fail("support arm cannot move in below the main gripper")
-    support_gripper.close()
-    if support_gripper.width() < support_min_width:
-        retreat_support()
-        return fail("support grasped nothing")
-    steps.append(f"support closed at width {support_gripper.width() * 1000:.1f} mm")
+        if guard.safety:
+            return fail(f"safety: {guard.reason}")
+        return fail("support could not grasp below the main gripper (" + "; ".join(tries) + ")")
+    xs += off
+    steps.append(f"support closed at width {support_gripper.width() * 1000:.1f} mm (offset {off * 1000:+.0f} mm)")
     # 4. main lets go and backs off; support pulls up
     main_gripper.open()
     q_main = main.tool_pose().quaternion
@@ -172,19 +227,40 @@ def regrasp(
     sp = np.asarray(support.tool_pose().position, float)
     # 5. main comes in below the support gripper and closes
     z_m = sp[2] - main_below
-    # the cable now hangs from the support's jaws at about (xs, ys + support_depth); main goes main_depth past it
+    # the cable leaves the support's jaws near its TCP line (measured in the simulated cell: within 5 mm of sp[1] in
+    # y, though a curly cable can run off sideways); the main's TCP goes main_depth past it
     xm, ym = sp[0] + main_depth, sp[1]
-    if not go(main, (xm - main_backoff, ym, z_m), q_main, "main to pre-regrasp", False):
+    # the same search along the main's jaw axis (y): its own wrist feels a finger meeting the cable
+    got = False
+    tries = []
+    for k, off in enumerate(search):
+        pre = (xm - main_backoff, ym + off, z_m)
+        if not go(main, pre, q_main, f"main to pre-regrasp ({off * 1000:+.0f} mm)", k > 0):
+            tries.append(f"{off * 1000:+.0f} mm: cannot reach")
+            if guard.safety:
+                break
+            continue
+        contact = ContactGuard(ft, contact_force)
+        if not go(main, (xm, ym + off, z_m), q_main, "main in", True, contact):
+            tries.append(f"{off * 1000:+.0f} mm: " + (contact.reason if contact.hit else "cannot move in"))
+            if guard.safety:
+                break
+            go(main, pre, q_main, "main backs out", True)
+            continue
+        main_gripper.close()
+        if main_gripper.width() >= min_width:
+            got = True
+            break
+        steps.append("main regrasp grasped nothing")
+        tries.append(f"{off * 1000:+.0f} mm: main regrasp grasped nothing")
+        main_gripper.open()
+        go(main, pre, q_main, "main backs out", True)
+    if not got:
         retreat_support()
-        return fail("main arm cannot reach below the support gripper (support let go)")
-    if not go(main, (xm, ym, z_m), q_main, "main in", True):
-        retreat_support()
-        return fail("main arm cannot move in below the support gripper (support let go)")
-    main_gripper.close()
-    if main_gripper.width() < min_width:
-        retreat_support()
-        return fail("main regrasp grasped nothing (support let go)")
-    steps.append(f"main closed at width {main_gripper.width() * 1000:.1f} mm")
+        if guard.safety:
+            return fail(f"safety: {guard.reason} (support let go)")
+        return fail("main arm could not regrasp below the support gripper (" + "; ".join(tries) + "; support let go)")
+    steps.append(f"main closed at width {main_gripper.width() * 1000:.1f} mm (offset {off * 1000:+.0f} mm)")
     # 6. support lets go and returns; main to the end pose
     retreat_support()
     steps.append("support returned")

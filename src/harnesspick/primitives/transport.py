@@ -22,6 +22,12 @@ def _hold(arm: Arm, seconds: float) -> None:
         arm.move_joints(arm.joint_positions(), duration=seconds)
 
 
+def _roll_pi(q: np.ndarray) -> np.ndarray:
+    """Quaternion (w, x, y, z) rotated by pi about its own z (approach) axis."""
+    w, x, y, z = (float(v) for v in q)
+    return np.array([-z, y, -x, w])  # q * (0, 0, 0, 1)
+
+
 def monitored_move(
     arm: Arm, ft: ForceTorqueSensor, position: Sequence[float], f_stop: float | None, f_max: float,
     speed_scale: float = 0.4, name: str = "move", linear: bool = True, quaternion: np.ndarray | None = None,
@@ -36,6 +42,11 @@ def monitored_move(
     res = arm.move_tool(target, speed_scale=speed_scale, monitor=guard, linear=linear)
     if not res.completed and not res.stopped_by_monitor and linear and "IK" in res.reason:
         res = arm.move_tool(target, speed_scale=speed_scale, monitor=guard, linear=False)  # joint-space fallback
+    if not res.completed and not res.stopped_by_monitor and "IK" in res.reason and quaternion is None:
+        # A parallel-jaw grasp is the same grasp rolled by pi about the approach axis: try that orientation.
+        flipped = Pose(target.position, _roll_pi(target.quaternion))
+        res = arm.move_tool(flipped, speed_scale=speed_scale, monitor=guard, linear=False)
+        log.params["rolled_pi"] = True
     log.motions.append(res)
     log.forces = guard.samples()
     log.params.update({"stopped": guard.stopped, "peak_fz": float(guard.peak_fz),

@@ -48,6 +48,8 @@ from harnesspick.sim.robot_model import (
     GRASP_WELD,
     GRIPPER_ACTUATOR,
     HAND_BODY,
+    HELD_CONAFFINITY,
+    HELD_CONTYPE,
     INIT_RTM_FACTORY_LEFT,
     INIT_RTM_LEFT,
     OFFPOSE_LEFT,
@@ -588,6 +590,26 @@ class SimArm(_JointMover):
             np.asarray(target.position, float), _quat_to_rot(target.quaternion), 3 * self.ctrl.ik_max_iter
         )
 
+    def _solve_from_seeds(
+        self, p: np.ndarray, r: Rotation, q: np.ndarray, ep: float, er: float
+    ) -> tuple[np.ndarray, float, float]:
+        """The local IK got stuck: retry from the arm's home pose and its mid-range joints, keep the solution
+        nearest the current joints (a joint move, so the path in between is not a straight line)."""
+        c = self.ctrl
+        q_now = self.group.q()
+        lo, hi = self.group.lower, self.group.upper
+        best = (q, ep, er)
+        for seed in (named_poses()["init_rtm"][self.side], 0.5 * (lo + hi)):
+            q_all = self.sim.data.qpos[self._all_q].copy()
+            q_all[self._arm_slice()] = seed
+            self.ik.set_state(q_all)
+            cand = self.ik.solve(p, r, 3 * c.ik_max_iter)
+            ok = cand[1] <= c.ik_fail_pos and cand[2] <= c.ik_fail_rot
+            best_ok = best[1] <= c.ik_fail_pos and best[2] <= c.ik_fail_rot
+            if ok and (not best_ok or np.abs(cand[0] - q_now).sum() < np.abs(best[0] - q_now).sum()):
+                best = cand
+        return best
+
     def _arm_slice(self) -> slice:
         return slice(1, 7) if self.side == "left" else slice(7, 13)
 
@@ -621,6 +643,8 @@ class SimArm(_JointMover):
                 waypoints.append(q)
         else:
             q, ep, er = self.ik.solve(p1, r1, 3 * c.ik_max_iter)
+            if ep > c.ik_fail_pos or er > c.ik_fail_rot:
+                q, ep, er = self._solve_from_seeds(p1, r1, q, ep, er)
             waypoints = [q_now, q]
         self.last_ik_time = time.perf_counter() - tic
         if ep > c.ik_fail_pos or er > c.ik_fail_rot:
@@ -663,12 +687,15 @@ class SimGripper:
         self._hand = m.body(HAND_BODY[side]).id
         finger_bodies = [m.jnt_bodyid[m.joint(n).id] for n in FINGER_JOINTS[side]]
         self._pads = [set(np.flatnonzero(m.geom_bodyid == b).tolist()) for b in finger_bodies]
+        self._hand_geoms = np.flatnonzero(np.isin(m.geom_bodyid, [self._hand, *finger_bodies])
+                                          & (m.geom_contype != 0)).tolist()
         mu = float(self.robot_cfg.pad_friction[0])
         self.max_hold_force = 2.0 * mu * self.robot_cfg.grip_force
         self.max_hold_torque = self.max_hold_force * self.robot_cfg.pad_half_width
         self.slipped = False
         self.pivoted = False
         self.held_body: int | None = None
+        self._held_bits: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         sim.add_hook(self.ctrl.control_period, self._check_slip)
 
     # --- grasp constraint ------------------------------------------------------------------------------------
@@ -677,6 +704,10 @@ class SimGripper:
     # held by a weld from the hand to that link, limited like friction: it lets go (the part slips) as soon as the
     # load exceeds what the two pads can hold, 2 mu F_grip in force and 2 mu F_grip * (pad half width) in torque.
     # The pads keep squeezing, so a slipped part is still held or dropped by the contact physics.
+    # While the constraint holds a link, that link makes no contacts with the robot (collision bits 8 / 3): the
+    # constraint stands for the pads' grip, and pad contacts on a welded link only fight it (measured: a weld frozen
+    # 1-2 mm off the jaws' mid-plane carried 15 N of the 20 N squeeze, tripped the slip limit on a 0.1 kg harness
+    # and, released, shot the link out of the squeezed pads). The jaws then hold the width they blocked at.
 
     def _pinched_body(self) -> int | None:
         d, m = self.sim.data, self.sim.model
@@ -709,6 +740,10 @@ class SimGripper:
         m, d = self.sim.model, self.sim.data
         p1, p2 = d.xpos[self._hand], d.xpos[body]
         r1 = d.xmat[self._hand].reshape(3, 3)
+        # Hold the cable where the coupled jaws centre it: a parallel gripper pushes a pinched cable to its
+        # mid-plane. A weld frozen off-centre fights the symmetric squeeze (measured: 15 N of the 20 N squeeze
+        # carried by the weld, which then tripped the slip limit on a 0.1 kg harness).
+        rel_pos = r1.T @ (p2 - p1) - np.array([0.0, self._cable_offset(r1, p1), 0.0])
         q1inv = np.empty(4)
         mujoco.mju_negQuat(q1inv, d.xquat[self._hand])
         rel = np.empty(4)
@@ -716,24 +751,73 @@ class SimGripper:
         m.eq_obj2id[self._weld] = body
         m.eq_type[self._weld] = mujoco.mjtEq.mjEQ_WELD
         m.eq_data[self._weld, :] = 0.0
-        m.eq_data[self._weld, 3:6] = r1.T @ (p2 - p1)
+        m.eq_data[self._weld, 3:6] = rel_pos
         m.eq_data[self._weld, 6:10] = rel
         m.eq_data[self._weld, 10] = 1.0
         d.eq_active[self._weld] = 1
+        geoms = np.flatnonzero((m.geom_bodyid == body) & (m.geom_contype & 1).astype(bool))
+        self._held_bits = (geoms, m.geom_contype[geoms].copy(), m.geom_conaffinity[geoms].copy())
+        m.geom_contype[geoms] = HELD_CONTYPE
+        m.geom_conaffinity[geoms] = HELD_CONAFFINITY
         self.held_body = body
         self.slipped = False
         self.pivoted = False
         return True
 
-    def _detach(self) -> None:
+    def _pad_penetration(self) -> float:
+        """Sum over the two pads of the deepest contact penetration (m) into the held link, before it was
+        excluded from robot contacts (read from the contacts of the last step)."""
+        d, m = self.sim.data, self.sim.model
+        deep = [0.0, 0.0]
+        for c in d.contact[: d.ncon]:
+            for a, b in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+                if m.geom_bodyid[b] == self.held_body:
+                    for k in (0, 1):
+                        if a in self._pads[k]:
+                            deep[k] = max(deep[k], -float(c.dist))
+        return deep[0] + deep[1]
+
+    def _cable_offset(self, r_hand: np.ndarray, p_hand: np.ndarray) -> float:
+        """Offset (m) of the pinched cable's centre line from the jaws' mid-plane along the closing axis (hand y):
+        the midpoint of the two pads' mean contact points with harness geometry."""
+        d, m = self.sim.data, self.sim.model
+        ys: list[list[float]] = [[], []]
+        for c in d.contact[: d.ncon]:
+            for a, b in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+                if m.geom_contype[b] & 1 and not m.geom_contype[b] & 4:
+                    for k in (0, 1):
+                        if a in self._pads[k]:
+                            ys[k].append(float((r_hand.T @ (c.pos - p_hand))[1]))
+        if not ys[0] or not ys[1]:
+            return 0.0
+        return 0.5 * (float(np.mean(ys[0])) + float(np.mean(ys[1])))
+
+    def _detach(self, *, now: bool = False) -> None:
+        """Drop the grasp constraint. The released link touches the robot again once it is clear of the pads
+        (checked every control period), or at once with ``now``: restoring contacts on a link still overlapping a
+        pad would shoot it out."""
         self.sim.data.eq_active[self._weld] = 0
         self.held_body = None
+        if self._held_bits is not None and (now or self._clear_of_pads()):
+            geoms, contype, conaffinity = self._held_bits
+            self.sim.model.geom_contype[geoms] = contype
+            self.sim.model.geom_conaffinity[geoms] = conaffinity
+            self._held_bits = None
+
+    def _clear_of_pads(self, margin: float = 0.0005) -> bool:
+        """True if no formerly held geom is within ``margin`` of the hand or its fingers."""
+        geoms = self._held_bits[0] if self._held_bits is not None else ()
+        m, d = self.sim.model, self.sim.data
+        return all(mujoco.mj_geomDistance(m, d, int(g), int(h), margin, None) >= margin
+                   for g in geoms for h in self._hand_geoms)
 
     def _check_slip(self) -> None:
         """Friction limits of the grasp: too much torque and the part pivots between the pads (the weld becomes
         a pivot, ``connect``), too much force and it slides out (released)."""
         m, d = self.sim.model, self.sim.data
         if not d.eq_active[self._weld]:
+            if self._held_bits is not None:  # released, not yet clear of the pads
+                self._detach()
             return
         rows = np.flatnonzero((d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & (d.efc_id == self._weld))
         if rows.size < 3:
@@ -742,6 +826,9 @@ class SimGripper:
         if np.linalg.norm(f[:3]) > self.max_hold_force:
             self._detach()
             self.slipped = True
+            if self._closed:  # the pads squeeze on whatever is left between them
+                self._target = max(self.width() - 0.002, -0.005)
+                d.ctrl[self._act] = self._target
         elif rows.size >= 6 and np.linalg.norm(f[3:6]) > self.max_hold_torque:
             relpos = m.eq_data[self._weld, 3:6].copy()
             m.eq_type[self._weld] = mujoco.mjtEq.mjEQ_CONNECT
@@ -792,11 +879,19 @@ class SimGripper:
         t, still = 0.0, 0
         while t < c.gripper_timeout:
             self._ramp(period)
-            sim.step(n_sub)
-            if self._closed and self.held_body is None and self._attach():
-                # Pinched: squeeze with the grip force (setpoint 2 mm inside the part) instead of crushing on.
-                self._target = max(self.width() - 0.002, -0.005)
-                self.sim.data.ctrl[self._act] = self._target
+            if self._closed and self.held_body is None:
+                # Closing: look for a pinch every physics step; at 0.5 m/s the jaws travel 5 mm per control period,
+                # which crushed a 6 mm cable before a once-per-period check saw both pads touch it.
+                for _ in range(n_sub):
+                    sim.step(1)
+                    if self._attach():
+                        # Pinched: the constraint holds the part; the jaws stay where the pads meet its surface
+                        # (the width they blocked at, plus how far the soft pad contacts had sunk in).
+                        self._target = self.width() + self._pad_penetration()
+                        self.sim.data.ctrl[self._act] = self._target
+                        break
+            else:
+                sim.step(n_sub)
             t += period
             rate = abs(float(sim.data.qvel[self._v].sum()))
             still = still + 1 if rate < c.gripper_settle_speed else 0
@@ -806,13 +901,13 @@ class SimGripper:
 
     def set_width(self, width: float) -> None:
         """Set the opening instantly (scene setup); the valve is set to open."""
+        self._detach(now=True)
         w = float(np.clip(width, 0.0, self.robot_cfg.gripper_stroke))
         self.sim.data.qpos[self._q] = w / 2
         self.sim.data.qvel[self._v] = 0.0
         self._closed = False
         self._target = self.robot_cfg.gripper_stroke
         self.sim.data.ctrl[self._act] = w
-        self._detach()
 
 
 def named_poses() -> dict[str, dict[str, np.ndarray]]:

@@ -24,7 +24,8 @@ Tool frame convention (TCP and F/T site alike): z = approach (= -x of ``*ARM_JOI
 y = the jaw closing axis (= +y of ``*ARM_JOINT5_Link``), x = y × z (= +z of ``*ARM_JOINT5_Link``).
 
 Collision bits (project-wide): harness contype 1 / conaffinity 1; environment 2 / 1; robot 4 / 3. So the robot
-touches harnesses and the environment but never itself. The pedestal is static, so it makes no contacts with
+touches harnesses and the environment but never itself; a link held by a grasp constraint gets 8 / 3 (touches
+harnesses and the environment, not the robot). The pedestal is static, so it makes no contacts with
 the (static) floor.
 """
 
@@ -41,6 +42,10 @@ ROBOT_CONTYPE = 4
 ROBOT_CONAFFINITY = 3
 ENV_CONTYPE = 2
 ENV_CONAFFINITY = 1
+HELD_CONTYPE = 8
+HELD_CONAFFINITY = 1 | ENV_CONTYPE
+"""Collision bits of a cable link while a grasp constraint holds it: it still touches harnesses and the
+environment, but no robot geometry (the constraint stands for the pads' grip; see ``robot.SimGripper``)."""
 
 ARM_PREFIX = {"left": "LARM", "right": "RARM"}
 HAND_BODY = {"left": "LHAND", "right": "RHAND"}
