@@ -15,7 +15,7 @@ runner = CliRunner()
 def test_demo_grasps_and_lifts_a_harness(tmp_path, monkeypatch):
     monkeypatch.setenv("HARNESSPICK_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "demo"
-    res = runner.invoke(app, ["demo", "--n", "3", "--seed", "0", "--out", str(out)])
+    res = runner.invoke(app, ["demo", "--lift-only", "--n", "3", "--seed", "0", "--out", str(out)])
     assert res.exit_code == 0, res.output
     rec = json.loads((out / "attempt.json").read_text())
     assert rec["truth"]["held"], "the demo's grasp must hold a harness"
@@ -23,6 +23,27 @@ def test_demo_grasps_and_lifts_a_harness(tmp_path, monkeypatch):
     assert (out / "grasps.png").stat().st_size > 0 and (out / "force.png").stat().st_size > 0
     # A held harness loads the wrist with (part of) its weight, far above the sensor noise (0.11 N std).
     assert rec["fz_final"] > 0.3
+
+
+def test_demo_runs_closed_loop_attempts_with_records_plots_and_a_video(tmp_path, monkeypatch):
+    monkeypatch.setenv("HARNESSPICK_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "demo"
+    res = runner.invoke(app, ["demo", "--n", "3", "--seed", "0", "-N", "1", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    recs = [json.loads(x) for x in (out / "attempts.jsonl").read_text().splitlines()]
+    assert len(recs) == 1 and recs[0]["method"] == "Ours-G" and recs[0]["task"] == "emptying"
+    assert recs[0]["primitives"][0]["name"] == "grasp" and recs[0]["outcome"] != "error", recs[0]["message"]
+    assert (out / "grasps.png").stat().st_size > 0 and (out / "attempt_000.png").stat().st_size > 0
+    import cv2
+
+    cap = cv2.VideoCapture(recs[0]["video"])
+    n_frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    cap.release()
+    assert abs(n_frames - 15 * recs[0]["sim_s"]) <= 2  # one frame per 1/15 s of the attempt's simulated time
+    # a second demo starts afresh instead of resuming the finished run
+    res = runner.invoke(app, ["demo", "--n", "3", "--seed", "0", "-N", "1", "--no-video", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert len((out / "attempts.jsonl").read_text().splitlines()) == 1
 
 
 def test_bin_command_reports_the_bin(tmp_path, monkeypatch):

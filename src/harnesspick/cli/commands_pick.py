@@ -14,28 +14,12 @@ from harnesspick.cli import app
 console = Console()
 
 
-@app.command("pick")
-def pick_command(
-    method: str = typer.Option("Ours-G", help="Lift-G, Circle-A, Ours-G, Ours-A or a registered method"),
-    attempts: int = typer.Option(3, "--attempts", "-N", min=1, help="number of attempts"),
-    harness: str = typer.Option("medium", help="harness preset (medium, long) or a YAML/JSON file"),
-    n: int = typer.Option(15, min=1, help="harnesses in the bin"),
-    seed: int = typer.Option(0, help="bin seed (standard task: attempt i uses seed + i)"),
-    task: str = typer.Option("standard", help="standard (fresh bin per attempt) or emptying (one bin)"),
-    config: Path | None = typer.Option(None, help="policy config YAML (may start with 'preset: original')"),
-    preset: str = typer.Option("paper", help="paper or original (ignored with --config)"),
-    out: Path = typer.Option(Path("runs/pick"), help="output folder: attempts.jsonl and force plots"),
-) -> None:
-    """Run attempts (resuming an interrupted run in the same folder), print outcomes, write records and plots."""
+def run_and_report(
+    method: str, attempts: int, *, harness: str, n: int, seed: int, task: str, cfg, out: Path, video: bool = False,
+) -> dict:
+    """Run (or resume) attempts with a progress bar, print a line per attempt, a table and a summary; return it."""
     from harnesspick.experiments.attempt import run_attempts, summarize
-    from harnesspick.policy.config import PolicyConfig
-    from harnesspick.policy.methods import available_methods
 
-    if method not in available_methods():
-        raise typer.BadParameter(f"unknown method {method!r}; available: {', '.join(available_methods())}")
-    if task not in ("standard", "emptying"):
-        raise typer.BadParameter("task must be 'standard' or 'emptying'")
-    cfg = PolicyConfig.from_yaml(config) if config else PolicyConfig.preset(preset)  # type: ignore[arg-type]
     out.mkdir(parents=True, exist_ok=True)
     jsonl = out / "attempts.jsonl"
     table = Table(title=f"{method} on {n} '{harness}' harnesses ({task}, seed {seed})")
@@ -56,10 +40,37 @@ def pick_command(
                                    f"goal bin, mode {rec['truth']['failure_mode'] or '-'}: {prims}{resumed}")
             progress.advance(bar)
 
-        records = run_attempts(method, attempts, jsonl, harness=harness, n_objects=n, seed=seed,
-                               task=task, cfg=cfg, on_record=on_record, plot_dir=out)  # type: ignore[arg-type]
+        records = run_attempts(method, attempts, jsonl, harness=harness, n_objects=n, seed=seed, task=task,  # type: ignore[arg-type]
+                               cfg=cfg, on_record=on_record, plot_dir=out, video_dir=out if video else None)
     console.print(table)
     s = summarize(records)
     console.print(f"success {s['successes']}/{s['attempts']}; failure modes {s['failure_modes'] or 'none'}; "
                   f"swings {s['swings']}, regrasps {s['regrasps']}, circles {s['circles']}")
-    console.print(f"records: {jsonl}; force plots: {out}/attempt_*.png")
+    videos = " and videos attempt_*.mp4" if video and any("video" in r for r in records) else ""
+    console.print(f"records: {jsonl}; force plots: {out}/attempt_*.png{videos}")
+    return s
+
+
+@app.command("pick")
+def pick_command(
+    method: str = typer.Option("Ours-G", help="Lift-G, Circle-A, Ours-G, Ours-A or a registered method"),
+    attempts: int = typer.Option(3, "--attempts", "-N", min=1, help="number of attempts"),
+    harness: str = typer.Option("medium", help="harness preset (medium, long) or a YAML/JSON file"),
+    n: int = typer.Option(15, min=1, help="harnesses in the bin"),
+    seed: int = typer.Option(0, help="bin seed (standard task: attempt i uses seed + i)"),
+    task: str = typer.Option("standard", help="standard (fresh bin per attempt) or emptying (one bin)"),
+    config: Path | None = typer.Option(None, help="policy config YAML (may start with 'preset: original')"),
+    preset: str = typer.Option("paper", help="paper or original (ignored with --config)"),
+    out: Path = typer.Option(Path("runs/pick"), help="output folder: attempts.jsonl and force plots"),
+    video: bool = typer.Option(False, help="also write a video per attempt (attempt_XXX.mp4, ~0.1 s per frame)"),
+) -> None:
+    """Run attempts (resuming an interrupted run in the same folder), print outcomes, write records and plots."""
+    from harnesspick.policy.config import PolicyConfig
+    from harnesspick.policy.methods import available_methods
+
+    if method not in available_methods():
+        raise typer.BadParameter(f"unknown method {method!r}; available: {', '.join(available_methods())}")
+    if task not in ("standard", "emptying"):
+        raise typer.BadParameter("task must be 'standard' or 'emptying'")
+    cfg = PolicyConfig.from_yaml(config) if config else PolicyConfig.preset(preset)  # type: ignore[arg-type]
+    run_and_report(method, attempts, harness=harness, n=n, seed=seed, task=task, cfg=cfg, out=out, video=video)

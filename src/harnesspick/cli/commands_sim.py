@@ -20,11 +20,15 @@ def demo_command(
     harness: str = typer.Option("medium", help="harness preset (medium, long) or a YAML/JSON file"),
     n: int = typer.Option(15, min=1, help="harnesses in the bin"),
     seed: int = typer.Option(0, help="bin seed (same seed, same bin)"),
-    out: Path = typer.Option(Path("runs/demo"), help="output folder (grasps.png, force.png, attempt.json)"),
-    f_stop: float = typer.Option(3.0, help="stop the lift when Fz exceeds this (N)"),
+    attempts: int = typer.Option(2, "--attempts", "-N", min=1, help="Ours-G attempts, one after the other"),
+    method: str = typer.Option("Ours-G", help="the method the attempts use"),
+    video: bool = typer.Option(True, help="write a video per attempt (attempt_XXX.mp4)"),
+    out: Path = typer.Option(Path("runs/demo"), help="output folder"),
+    lift_only: bool = typer.Option(False, help="only FGE, grasp and a force-monitored lift (attempt.json)"),
+    f_stop: float = typer.Option(3.0, help="with --lift-only: stop the lift when Fz exceeds this (N)"),
 ) -> None:
-    """Fill a bin (cached after the first run), detect grasps with FGE, grasp, lift with force monitoring."""
-    from harnesspick.experiments.demo import pick_and_lift
+    """Fill a bin (cached after the first run), then pick from it: a few closed-loop (Ours-G) attempts, one
+    after the other (the Emptying task), with the FGE grasps of the first view, force plots and videos."""
     from harnesspick.sim.cell import SimCell
 
     t0 = time.perf_counter()
@@ -32,6 +36,31 @@ def demo_command(
         cell = SimCell.create(harness, n=n, seed=seed)
     src = "cache" if cell.bin.stats.get("from_cache") else f"poured in {cell.bin.stats['wall_s']:.1f} s"
     console.print(f"bin ready ({src}); camera backend: {cell.camera.backend}")
+    if lift_only:
+        _lift_demo(cell, out, f_stop, t0)
+        return
+    from harnesspick.experiments.demo import view_and_detect
+    from harnesspick.policy.config import PolicyConfig
+    from harnesspick.policy.methods import available_methods
+
+    if method not in available_methods():
+        raise typer.BadParameter(f"unknown method {method!r}; available: {', '.join(available_methods())}")
+    out.mkdir(parents=True, exist_ok=True)
+    with console.status("depth map and FGE grasps of the first view..."):
+        view_and_detect(cell, out / "grasps.png")
+    cell.close()
+    for old in (out / "attempts.jsonl", out / "attempts.state.npy"):  # a demo starts afresh
+        old.unlink(missing_ok=True)
+    from harnesspick.cli.commands_pick import run_and_report
+
+    run_and_report(method, attempts, harness=harness, n=n, seed=seed, task="emptying", cfg=PolicyConfig(), out=out,
+                   video=video)
+    console.print(f"first view's FGE grasps: {out}/grasps.png ({time.perf_counter() - t0:.1f} s in all)")
+
+
+def _lift_demo(cell, out: Path, f_stop: float, t0: float) -> None:
+    from harnesspick.experiments.demo import pick_and_lift
+
     with console.status("FGE, grasp and lift..."):
         try:
             r = pick_and_lift(cell, out, f_stop=f_stop)

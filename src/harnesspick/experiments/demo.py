@@ -37,10 +37,28 @@ class DemoResult:
     sim_s: float
 
 
+def view_and_detect(cell, png: str | Path | None = None, max_candidates: int = 10, hand: HandModel | None = None):
+    """Capture the simulated depth map, crop it to the reachable bin interior, run FGE; optionally save the
+    grasps on the depth map as a PNG. Returns the FGE result (its ``grasps`` in rank order)."""
+    from harnesspick.perception.fge_plot import save_grasp_plot
+
+    b = cell.cfg.layout.main_bin
+    floor_z = b.center[2]
+    frame = cell.camera.capture()
+    # Grasps must keep the hand body (110 x 88 mm around the TCP) off the walls: ROI inset + FGE wall margin.
+    roi = bin_roi(frame.calibration, np.array(b.center), np.array(b.inner_size), floor_z + b.inner_size[2],
+                  inset=HAND_HALF_WIDTH - FGEConfig().wall_margin)
+    hm = height_map_from_frame(crop_frame(frame, roi), floor_z=floor_z)
+    result = detect_grasps(hm, FGEConfig(max_grasps=max_candidates), hand)
+    if png is not None:
+        Path(png).parent.mkdir(parents=True, exist_ok=True)
+        save_grasp_plot(Path(png), hm, result.grasps)
+    return result
+
+
 def pick_and_lift(cell, out_dir: str | Path, f_stop: float = 3.0,
                   max_candidates: int = 10, hand: HandModel | None = None) -> DemoResult:
     """One grasp-and-lift on ``cell`` (a :class:`harnesspick.sim.cell.SimCell`), outputs written to ``out_dir``."""
-    from harnesspick.perception.fge_plot import save_grasp_plot
     from harnesspick.sim.plots import save_force_plot
 
     t_wall = time.perf_counter()
@@ -50,14 +68,7 @@ def pick_and_lift(cell, out_dir: str | Path, f_stop: float = 3.0,
     lay = cell.cfg.layout
     b = lay.main_bin
     floor_z = b.center[2]
-    frame = cell.camera.capture()
-    # Grasps must keep the hand body (110 x 88 mm around the TCP) off the walls: ROI inset + FGE wall margin.
-    roi = bin_roi(frame.calibration, np.array(b.center), np.array(b.inner_size), floor_z + b.inner_size[2],
-                  inset=HAND_HALF_WIDTH - FGEConfig().wall_margin)
-    crop = crop_frame(frame, roi)
-    hm = height_map_from_frame(crop, floor_z=floor_z)
-    result = detect_grasps(hm, FGEConfig(max_grasps=max_candidates), hand)
-    save_grasp_plot(out / "grasps.png", hm, result.grasps)
+    result = view_and_detect(cell, out / "grasps.png", max_candidates, hand)
     if not result.grasps:
         raise RuntimeError(f"FGE found no grasp: {result.message}")
     arm, gripper, ft = cell.robot.right, cell.robot.right_gripper, cell.ft
