@@ -43,6 +43,11 @@ class CellConfig(BaseModel):
     ft_sensor: FTSensorConfig = FTSensorConfig()
     fill: FillConfig = FillConfig()
     timestep: float = Field(0.002, gt=0.0, le=0.01, description="physics step (s); physics-study sec. 5")
+    solver_iterations: int = Field(
+        30, ge=1, le=1000,
+        description="CG iterations of the cell (bins always settle at 30): physics-study sec. 2 (10 diverged); 20 is"
+        " measured in docs/simulation.md as a speed option, not the default",
+    )
     camera_effects: bool = True
 
 
@@ -54,6 +59,7 @@ def build_cell_model(cfg: CellConfig, sb: SettledBin) -> mujoco.MjModel:
 def _cell_spec(cfg: CellConfig, sb: SettledBin) -> mujoco.MjSpec:
     spec = mujoco.MjSpec()
     physics_options(spec, cfg.timestep)
+    spec.option.iterations = cfg.solver_iterations
     spec.default.geom.solref = [0.004, 1.0]
     spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], contype=2,
                             conaffinity=1)
