@@ -23,14 +23,14 @@ or the jaws close on nothing, the arm backs out and tries the next offset along 
    the end pose if given.
 
 "Grasped nothing" is a closed width below ``min_width`` (main) / ``support_min_width`` (support). Each step can
-fail and the log says which: IK/motion failures, contacts at every offset, "support grasped nothing", "main regrasp
+fail and the log says which: IK/motion failures, contacts at every offset, "support grasped nothing", "main
 grasped nothing". When the support has it but the main misses, the support lets go over the bin (a regrasp
 failure).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -131,6 +131,34 @@ def regrasp(
         steps.append(f"{label}: {'ok' if res.completed else why}")
         return res.completed
 
+    def search_grasp(label: str, arm: Arm, gripper: Gripper, q: np.ndarray, min_w: float,
+                     pre_at: Callable[[float], Sequence[float]], grasp_at: Callable[[float], Sequence[float]],
+                     ) -> tuple[bool, float, list[str]]:
+        """Guarded approach and close at each offset of ``search`` in turn: (grasped, offset, what each try met)."""
+        tries: list[str] = []
+        for k, off in enumerate(search):
+            pre, tag = pre_at(off), f"{off * 1000:+.0f} mm"
+            if not go(arm, pre, q, f"{label} to pre-grasp ({tag})", k > 0):
+                tries.append(f"{tag}: cannot reach")
+                if guard.safety:
+                    break
+                continue
+            contact = ContactGuard(ft, contact_force)
+            if not go(arm, grasp_at(off), q, f"{label} in", True, contact):
+                tries.append(f"{tag}: " + (contact.reason if contact.hit else "cannot move in"))
+                if guard.safety:
+                    break
+                go(arm, pre, q, f"{label} backs out", True)
+                continue
+            gripper.close()
+            if gripper.width() >= min_w:
+                return True, off, tries
+            steps.append(f"{label} grasped nothing")
+            tries.append(f"{tag}: {label} grasped nothing")
+            gripper.open()
+            go(arm, pre, q, f"{label} backs out", True)
+        return False, 0.0, tries
+
     def retreat_support() -> None:
         support_gripper.open()
         sp = np.asarray(support.tool_pose().position, float)
@@ -186,30 +214,9 @@ def regrasp(
     # Force-guided search: a curly cable does not hang straight, so the support comes in at offsets along its jaw
     # axis (x) in turn; a finger that meets the cable shows on the main wrist (the main holds it), so it backs out.
     xs, ys = mp[0] + tip_offset, mp[1] - support_depth
-    got = False
-    tries: list[str] = []
-    for k, off in enumerate(search):
-        pre = (xs + off, ys + support_approach + support_depth, z_s)
-        if not go(support, pre, SUPPORT_HORIZONTAL, f"support to pre-grasp ({off * 1000:+.0f} mm)", k > 0):
-            tries.append(f"{off * 1000:+.0f} mm: cannot reach")
-            if guard.safety:
-                break
-            continue
-        contact = ContactGuard(ft, contact_force)
-        if not go(support, (xs + off, ys, z_s), SUPPORT_HORIZONTAL, "support in", True, contact):
-            tries.append(f"{off * 1000:+.0f} mm: " + (contact.reason if contact.hit else "cannot move in"))
-            if guard.safety:
-                break
-            go(support, pre, SUPPORT_HORIZONTAL, "support backs out", True)
-            continue
-        support_gripper.close()
-        if support_gripper.width() >= support_min_width:
-            got = True
-            break
-        steps.append("support grasped nothing")
-        tries.append(f"{off * 1000:+.0f} mm: support grasped nothing")
-        support_gripper.open()
-        go(support, pre, SUPPORT_HORIZONTAL, "support backs out", True)
+    got, off, tries = search_grasp("support", support, support_gripper, SUPPORT_HORIZONTAL, support_min_width,
+                                   lambda o: (xs + o, ys + support_approach + support_depth, z_s),
+                                   lambda o: (xs + o, ys, z_s))
     if not got:
         retreat_support()
         if guard.safety:
@@ -231,30 +238,8 @@ def regrasp(
     # y, though a curly cable can run off sideways); the main's TCP goes main_depth past it
     xm, ym = sp[0] + main_depth, sp[1]
     # the same search along the main's jaw axis (y): its own wrist feels a finger meeting the cable
-    got = False
-    tries = []
-    for k, off in enumerate(search):
-        pre = (xm - main_backoff, ym + off, z_m)
-        if not go(main, pre, q_main, f"main to pre-regrasp ({off * 1000:+.0f} mm)", k > 0):
-            tries.append(f"{off * 1000:+.0f} mm: cannot reach")
-            if guard.safety:
-                break
-            continue
-        contact = ContactGuard(ft, contact_force)
-        if not go(main, (xm, ym + off, z_m), q_main, "main in", True, contact):
-            tries.append(f"{off * 1000:+.0f} mm: " + (contact.reason if contact.hit else "cannot move in"))
-            if guard.safety:
-                break
-            go(main, pre, q_main, "main backs out", True)
-            continue
-        main_gripper.close()
-        if main_gripper.width() >= min_width:
-            got = True
-            break
-        steps.append("main regrasp grasped nothing")
-        tries.append(f"{off * 1000:+.0f} mm: main regrasp grasped nothing")
-        main_gripper.open()
-        go(main, pre, q_main, "main backs out", True)
+    got, off, tries = search_grasp("main", main, main_gripper, q_main, min_width,
+                                   lambda o: (xm - main_backoff, ym + o, z_m), lambda o: (xm, ym + o, z_m))
     if not got:
         retreat_support()
         if guard.safety:
