@@ -128,8 +128,14 @@ def test_one_attempt_per_method_end_to_end(cache, tmp_path, method):
                                                                                      "grasp_failed")
     if method == "Circle-A":
         assert any(p["name"] == "circle" for p in r["primitives"]) or r["outcome"] == "grasp_failed"
-    if method == "Ours-G":
-        assert t["n_goal"] == 1, t["explanation"]  # this seeded bin is one the closed loop empties a harness from
+
+
+def test_the_closed_loop_delivers_a_lone_harness_to_the_goal_bin(cache, tmp_path):
+    # Nothing to entangle with: the system must grasp it, carry it and release it inside the goal bin.
+    for seed in (0, 1):
+        recs = run_attempts("Ours-G", 1, tmp_path / f"lone{seed}.jsonl", n_objects=1, seed=seed, cache_dir=cache)
+        t = recs[0]["truth"]
+        assert t["n_goal"] == 1 and t["locations_after"] == ["goal_bin"], (seed, recs[0]["message"], t["explanation"])
 
 
 def test_runner_resumes_after_a_kill_without_losing_finished_attempts(cache, tmp_path):

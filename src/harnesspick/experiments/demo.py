@@ -14,13 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from harnesspick.devices.interfaces import Pose
-from harnesspick.perception.bin_roi import bin_roi, crop_frame
-from harnesspick.perception.depth_image import height_map_from_frame
-from harnesspick.perception.fge import FGEConfig, HandModel, detect_grasps
+from harnesspick.perception.fge import HandModel
 from harnesspick.primitives.pick import grasp, lift
 
 EMPTY_WIDTH = 0.001  # jaws closer than this met each other: nothing between them (the cable is 8 mm thick)
-HAND_HALF_WIDTH = 0.080  # chuck hand half width 55 mm + the wrist links overhanging it in a deep bin (measured)
 
 
 @dataclass
@@ -38,18 +35,14 @@ class DemoResult:
 
 
 def view_and_detect(cell, png: str | Path | None = None, max_candidates: int = 10, hand: HandModel | None = None):
-    """Capture the simulated depth map, crop it to the reachable bin interior, run FGE; optionally save the
-    grasps on the depth map as a PNG. Returns the FGE result (its ``grasps`` in rank order)."""
+    """The policy's view of the bin (:func:`harnesspick.policy.methods.detect_candidates`): depth map cropped to
+    the reachable bin interior, FGE; optionally the grasps on the height map as a PNG.
+    Returns the FGE result (its ``grasps`` in rank order)."""
     from harnesspick.perception.fge_plot import save_grasp_plot
+    from harnesspick.policy.config import PolicyConfig
+    from harnesspick.policy.methods import detect_candidates
 
-    b = cell.cfg.layout.main_bin
-    floor_z = b.center[2]
-    frame = cell.camera.capture()
-    # Grasps must keep the hand body (110 x 88 mm around the TCP) off the walls: ROI inset + FGE wall margin.
-    roi = bin_roi(frame.calibration, np.array(b.center), np.array(b.inner_size), floor_z + b.inner_size[2],
-                  inset=HAND_HALF_WIDTH - FGEConfig().wall_margin)
-    hm = height_map_from_frame(crop_frame(frame, roi), floor_z=floor_z)
-    result = detect_grasps(hm, FGEConfig(max_grasps=max_candidates), hand)
+    hm, result = detect_candidates(cell.camera, PolicyConfig(), max_candidates, hand)
     if png is not None:
         Path(png).parent.mkdir(parents=True, exist_ok=True)
         save_grasp_plot(Path(png), hm, result.grasps)

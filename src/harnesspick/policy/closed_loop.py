@@ -170,7 +170,8 @@ class _Attempt:
             pose = g.pose if hasattr(g, "pose") else g
             if pose is None:
                 continue
-            log = self.record(grasp(d.main, d.main_gripper, d.ft, pose, safe_height=safe))
+            log = self.record(grasp(d.main, d.main_gripper, d.ft, pose, safe_height=safe,
+                                    f_max=self.cfg.thresholds.f_max))
             if log.ok:
                 self.res.grasp_index = i
                 self.res.grasp = g.as_dict() if hasattr(g, "as_dict") else {"position": list(map(float, pose.position))}

@@ -113,9 +113,16 @@ class CellPoses(_Model):
 
     main_bin_center: Vec3 = (0.30, -0.08, -0.20)
     main_bin_size: Vec3 = (0.30, 0.56, 0.18)
-    goal_bin_center: Vec3 = (0.12, -0.52, -0.30)
-    goal_bin_size: Vec3 = (0.28, 0.28, 0.12)
+    goal_bin_center: Vec3 = (0.12, -0.60, -0.30)
+    goal_bin_size: Vec3 = (0.40, 0.36, 0.12)
     safe_clearance: float = Field(0.10, description="approach height above the main bin rim")
+    wall_clearance: float = Field(
+        0.05, gt=0,
+        description="grasps keep the TCP this far inside the main bin walls at the floor (further up, where the hand"
+        " body is, the margin grows as the camera rays converge). Measured with bench/bench_grasp.py on eight"
+        " 15-medium bins, top 5 grasps: 0.05 m -> 22 of 24 reachable grasps held, 3 unreachable, first grasp held"
+        " in 7 of 8 bins; 0.065 m -> 8 of 10, 2 unreachable, one bin without a grasp",
+    )
     lift_height: float = Field(
         0.40,
         description="TCP z after the lift (Algorithm 1's 'Lift'): 0.60 m above the main bin floor, as the original"
@@ -124,12 +131,12 @@ class CellPoses(_Model):
         " 0.22 m)",
     )
     lift_xy: tuple[float, float] = Field((0.33, -0.25), description="re-lifts go back above the bin here")
-    transport: Vec3 = Field((0.12, -0.52, 0.40), description="TCP above the goal bin centre at the end of Transport")
+    transport: Vec3 = Field((0.12, -0.60, 0.40), description="TCP above the goal bin centre at the end of Transport")
     put_height: float = Field(
         -0.10,
         description="TCP z where the harness is released: 8 cm above the goal bin rim, so a hanging harness is lowered"
         " onto the bin floor and coils there before the jaws open (released from 0.02 m, 0.38 m above the floor, a"
-        " harness bounced partly out of the 28 cm bin)",
+        " harness bounced partly out of the bin)",
     )
     put_back_height: float = Field(0.05, description="TCP z where a put-back releases over the main bin")
 

@@ -34,9 +34,6 @@ from harnesspick.perception.fge import FGEConfig, FGEResult, Grasp, HandModel, d
 from harnesspick.policy.closed_loop import AttemptResult, ClosedLoop, Devices, Observer, OpenLoop
 from harnesspick.policy.config import PolicyConfig
 
-HAND_HALF_WIDTH = 0.080
-"""Half width of the hand body plus overhanging wrist links (m): grasps keep it off the bin walls (as the demo)."""
-
 
 @dataclass
 class RankedGrasp:
@@ -79,12 +76,13 @@ class FGEOrderStandInRanker:
 
 def detect_candidates(camera: DepthCamera, cfg: PolicyConfig, max_grasps: int = 10,
                       hand: HandModel | None = None) -> tuple[HeightMap, FGEResult]:
-    """Capture, crop to the main bin (inset so the hand clears the walls), height map, FGE with base poses."""
+    """Capture, crop to the main bin (inset at the floor by ``poses.wall_clearance`` so the hand clears the walls),
+    height map, FGE with base poses."""
     p = cfg.poses
     frame = camera.capture()
     floor_z = p.main_bin_center[2]
-    roi = bin_roi(frame.calibration, np.array(p.main_bin_center), np.array(p.main_bin_size),
-                  floor_z + p.main_bin_size[2], inset=HAND_HALF_WIDTH - FGEConfig().wall_margin)
+    center, size = np.array(p.main_bin_center), np.array(p.main_bin_size)
+    roi = bin_roi(frame.calibration, center, size, floor_z, inset=p.wall_clearance - FGEConfig().wall_margin)
     hm = height_map_from_frame(crop_frame(frame, roi), floor_z=floor_z)
     return hm, detect_grasps(hm, FGEConfig(max_grasps=max_grasps), hand)
 

@@ -62,10 +62,11 @@ class PrimitiveLog:
 
 def grasp(
     arm: Arm, gripper: Gripper, ft: ForceTorqueSensor, grasp_pose: Pose, safe_height: float,
-    speed_scale: float = 1.0, tare_settle: float = 1.1,
+    speed_scale: float = 1.0, tare_settle: float = 1.1, f_max: float = 25.0,
 ) -> PrimitiveLog:
     """Move above the grasp at base z = ``safe_height`` (clear of the bin rim), tare the sensor with the empty
-    hand at rest, descend straight down, close. ``grasp_pose`` has x = closing direction."""
+    hand at rest, descend straight down (stopping if the wrist force exceeds ``f_max``: the hand met a wall or
+    the pile), close. ``grasp_pose`` has x = closing direction."""
     log = PrimitiveLog("grasp", {"position": [float(x) for x in grasp_pose.position],
                                  "safe_height": safe_height})
     target = tool_pose_from_grasp(grasp_pose, arm.tool_pose())
@@ -80,10 +81,20 @@ def grasp(
     # Tare at rest: hold still for longer than the sensor's tare window so no motion transients remain.
     log.motions.append(arm.move_joints(arm.joint_positions(), duration=tare_settle))
     ft.tare()
-    res = arm.move_tool(target, speed_scale=0.5 * speed_scale, linear=True)
+    blocked: list[str] = []
+
+    def guard() -> bool:  # unguarded, a hand driven into a wall reached 450 N (measured)
+        f = np.asarray(ft.latest().force, float)
+        if not np.isfinite(f).all() or np.linalg.norm(f) > f_max:
+            blocked.append(f"|F| {np.linalg.norm(f):.1f} N > F_max {f_max:.1f} N")
+            return True
+        return False
+
+    res = arm.move_tool(target, speed_scale=0.5 * speed_scale, linear=True, monitor=guard)
     log.motions.append(res)
     if not res.completed:
-        log.ok, log.message = False, f"descent failed: {res.reason}"
+        why = f"blocked, {blocked[0]}" if blocked else res.reason
+        log.ok, log.message = False, f"descent failed: {why}"
         return log
     gripper.close()
     if not gripper.is_closed():

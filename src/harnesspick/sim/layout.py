@@ -50,7 +50,10 @@ class CellLayout(BaseModel):
     model_config = ConfigDict(extra="forbid")
     robot_base: tuple[float, float, float] = (0.0, 0.0, 0.97)
     main_bin: BinConfig = BinConfig(center=(0.30, -0.08, -0.20), inner_size=(0.30, 0.56, 0.18))
-    goal_bin: BinConfig = BinConfig(center=(0.12, -0.52, -0.30), inner_size=(0.28, 0.28, 0.12))
+    goal_bin: BinConfig = BinConfig(center=(0.12, -0.60, -0.30), inner_size=(0.40, 0.36, 0.12))
+    """A 40 x 36 cm tote beside the main bin (6 cm gap), where the right arm reaches tool-down from 0.40 m down to
+    the release height. Measured: into a 28 x 28 cm bin, a curly 0.74 m harness lowered from the centre draped over
+    the wall between the bins (its set shape sticks out 10-20 cm sideways from the gripper)."""
     camera: CameraConfig = CameraConfig()
     lift_point: tuple[float, float, float] = Field(
         (0.36, -0.15, 0.20),
