@@ -371,7 +371,7 @@ class OpenLoop:
             fz_t, _ = measure_fz(dev.main, dev.ft, lc.settle, lc.fz_window)
             a.res.fz_t.append(fz_t)
             a.record(put(dev.main, dev.main_gripper, dev.ft, p.put_height, th.f_max))
-            a.res.outcome, a.res.message = "delivered", "open loop: released over the goal bin"
+            a.res.outcome, a.res.message = "released", "open loop: released over the goal bin, unchecked"
         except _End as e:
             a.res.outcome, a.res.message = e.outcome, e.message
             a.decide(f"end: {e.message}")
