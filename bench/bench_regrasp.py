@@ -1,12 +1,12 @@
 """How often the dual-arm regrasp moves the main grasp toward the middle of a harness (simulated cell).
 
-For each seed (a single medium harness settled in the main bin) and each starting link along its trunk, the main
-arm grasps that link (ground-truth grasp, for the measurement only), lifts it clear of the bin, and runs
+For each seed (a single harness, medium by default, settled in the main bin) and each starting link along its
+trunk, the main arm grasps that link (ground-truth grasp, for the measurement only), lifts it clear of the bin, and runs
 ``harnesspick.primitives.regrasp.regrasp``. A case counts as moved toward the middle when the main gripper holds
 the harness afterwards at a trunk link at least two links closer to the middle than before. Prints one line per
 case and ends with one JSON line: {"regrasp_toward_middle": k, "regrasp_cases": n, "regrasp_rate": k / n, ...}.
 
-    python bench/bench_regrasp.py [--seeds 0 1 2 3] [--links 1 2 13] [--no-search]
+    python bench/bench_regrasp.py [--seeds 0 1 2 3] [--links 1 2 13] [--no-search] [--harness long]
 
 ``--no-search`` runs the approaches unguarded at one offset (the search disabled), for comparison.
 """
@@ -39,8 +39,8 @@ def held_link(cell: SimCell, trunk: list[int]) -> int | None:
     return int(np.argmin([np.linalg.norm(cell.sim.data.xipos[t] - tcp) for t in trunk]))
 
 
-def run_case(seed: int, link: int, cache: str, search: bool) -> dict:
-    cell = SimCell.create("medium", n=1, seed=seed, cache_dir=cache)
+def run_case(seed: int, link: int, cache: str, search: bool, harness: str = "medium") -> dict:
+    cell = SimCell.create(harness, n=1, seed=seed, cache_dir=cache)
     m = cell.sim.model
     trunk = [b for b in cell.truth.body_ids[0] if m.body(b).name.startswith("h0_t")]
     out: dict = {"seed": seed, "link": link}
@@ -72,12 +72,13 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
     ap.add_argument("--links", type=int, nargs="+", default=[1, 2, 13])
     ap.add_argument("--no-search", action="store_true", help="unguarded approaches at one offset")
+    ap.add_argument("--harness", default="medium", help="harness preset (medium, long) or file")
     a = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as cache:
         for s in a.seeds:
             for k in a.links:
-                r = run_case(s, k, cache, not a.no_search)
+                r = run_case(s, k, cache, not a.no_search, a.harness)
                 rows.append(r)
                 print(f"seed {s} link {k:2d}: {r['result']}"
                       + (f" (link {r['before']} -> {r['after']})" if r.get("counted") else ""), flush=True)
@@ -86,7 +87,7 @@ def main() -> None:
     reasons = Counter(r["result"] for r in counted if not r["moved"])
     print(json.dumps({"regrasp_toward_middle": k, "regrasp_cases": len(counted),
                       "regrasp_rate": round(k / max(1, len(counted)), 3), "search": not a.no_search,
-                      "failures": dict(reasons)}))
+                      "harness": a.harness, "failures": dict(reasons)}))
 
 
 if __name__ == "__main__":
