@@ -72,8 +72,9 @@ class AttemptResult:
     """What the robot did and believes (ground truth is added by the experiment, not here)."""
 
     outcome: str = "unknown"
-    """delivered | nothing_grasped | grasp_failed | dropped | regrasp_failed | gave_up | safety_abort |
-    budget_exceeded | error"""
+    """delivered | released (open loop, unchecked) | nothing_grasped | grasp_failed | dropped | regrasp_failed |
+    gave_up | safety_abort | budget_exceeded | motion_failed (a lift the arm could not make) | error (an exception,
+    set by the experiment runner)"""
     message: str = ""
     grasp: dict | None = None
     grasp_index: int | None = None
@@ -243,7 +244,7 @@ class ClosedLoop:
                 lg = a.record(monitored_move(d.main, d.ft, lift_pos, f_stop, th.f_max, lc.relift_speed, name="lift"))
             lift_stopped = bool(lg.params.get("stopped"))
             if not lg.ok and not lift_stopped:
-                raise _End("error", f"lift failed: {lg.message}")
+                raise _End("motion_failed", f"lift failed: {lg.message}")
             flat = self._flat(lg) if not (relift or lift_stopped) else None
             want_regrasp = bool(flat and flat.flat) or r.n_transport > lc.regrasp_after_transports
             can_regrasp = c.regrasp.enabled and r.n_regrasp < c.regrasp.max_regrasps and d.support is not None
