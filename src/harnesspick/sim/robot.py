@@ -687,6 +687,9 @@ class SimGripper:
         self._hand = m.body(HAND_BODY[side]).id
         finger_bodies = [m.jnt_bodyid[m.joint(n).id] for n in FINGER_JOINTS[side]]
         self._pads = [set(np.flatnonzero(m.geom_bodyid == b).tolist()) for b in finger_bodies]
+        self._pad_of = np.full(m.ngeom, -1, dtype=int)  # geom id -> 0 / 1 for the two pads' geoms, else -1
+        for k, pad in enumerate(self._pads):
+            self._pad_of[list(pad)] = k
         self._hand_geoms = np.flatnonzero(np.isin(m.geom_bodyid, [self._hand, *finger_bodies])
                                           & (m.geom_contype != 0)).tolist()
         mu = float(self.robot_cfg.pad_friction[0])
@@ -709,16 +712,33 @@ class SimGripper:
     # 1-2 mm off the jaws' mid-plane carried 15 N of the 20 N squeeze, tripped the slip limit on a 0.1 kg harness
     # and, released, shot the link out of the squeezed pads). The jaws then hold the width they blocked at.
 
-    def _pinched_body(self) -> int | None:
+    def _pad_contacts(self, harness_only: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The last step's contacts of a pad: (pad 0 / 1, other geom, contact index) arrays. ``harness_only``:
+        only those with harness geometry as it collides now (bit 1, not a robot geom; a held link, bits 8 / 3, is
+        not)."""
         d, m = self.sim.data, self.sim.model
+        if d.ncon == 0:
+            empty = np.zeros(0, dtype=int)
+            return empty, empty, empty
+        g = d.contact.geom[: d.ncon]
+        pads, others, idx = [], [], []
+        for side in (0, 1):  # the pad may be either geom of the contact
+            a, b = g[:, side], g[:, 1 - side]
+            sel = self._pad_of[a] >= 0
+            if harness_only:
+                sel &= ((m.geom_contype[b] & 1) != 0) & ((m.geom_contype[b] & 4) == 0)
+            pads.append(self._pad_of[a[sel]])
+            others.append(b[sel])
+            idx.append(np.flatnonzero(sel))
+        return np.concatenate(pads), np.concatenate(others), np.concatenate(idx)
+
+    def _pinched_body(self) -> int | None:
+        m = self.sim.model
         touches: list[dict[int, int]] = [{}, {}]
-        for c in d.contact[: d.ncon]:
-            for a, b in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
-                if m.geom_contype[b] & 1 and not m.geom_contype[b] & 4:  # harness geometry (collision bit 1)
-                    for k in (0, 1):
-                        if a in self._pads[k]:
-                            body = int(m.geom_bodyid[b])
-                            touches[k][body] = touches[k].get(body, 0) + 1
+        pads, others, _ = self._pad_contacts()
+        for k, geom in zip(pads, others, strict=True):
+            body = int(m.geom_bodyid[geom])
+            touches[k][body] = touches[k].get(body, 0) + 1
         both = set(touches[0]) & set(touches[1])
         if both:
             return max(both, key=lambda b: touches[0][b] + touches[1][b])
@@ -767,30 +787,19 @@ class SimGripper:
     def _pad_penetration(self) -> float:
         """Sum over the two pads of the deepest contact penetration (m) into the held link, before it was
         excluded from robot contacts (read from the contacts of the last step)."""
-        d, m = self.sim.data, self.sim.model
-        deep = [0.0, 0.0]
-        for c in d.contact[: d.ncon]:
-            for a, b in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
-                if m.geom_bodyid[b] == self.held_body:
-                    for k in (0, 1):
-                        if a in self._pads[k]:
-                            deep[k] = max(deep[k], -float(c.dist))
-        return deep[0] + deep[1]
+        pads, others, idx = self._pad_contacts(harness_only=False)  # the held link's bits changed since that step
+        dist = self.sim.data.contact.dist[idx] if idx.size else np.zeros(0)
+        on_held = self.sim.model.geom_bodyid[others] == self.held_body
+        return sum(max(0.0, float(-dist[on_held & (pads == k)].min(initial=0.0))) for k in (0, 1))
 
     def _cable_offset(self, r_hand: np.ndarray, p_hand: np.ndarray) -> float:
         """Offset (m) of the pinched cable's centre line from the jaws' mid-plane along the closing axis (hand y):
         the midpoint of the two pads' mean contact points with harness geometry."""
-        d, m = self.sim.data, self.sim.model
-        ys: list[list[float]] = [[], []]
-        for c in d.contact[: d.ncon]:
-            for a, b in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
-                if m.geom_contype[b] & 1 and not m.geom_contype[b] & 4:
-                    for k in (0, 1):
-                        if a in self._pads[k]:
-                            ys[k].append(float((r_hand.T @ (c.pos - p_hand))[1]))
-        if not ys[0] or not ys[1]:
+        pads, _, idx = self._pad_contacts()
+        if not ((pads == 0).any() and (pads == 1).any()):
             return 0.0
-        return 0.5 * (float(np.mean(ys[0])) + float(np.mean(ys[1])))
+        y = (self.sim.data.contact.pos[idx] - p_hand) @ r_hand[:, 1]  # hand-frame y of each contact point
+        return 0.5 * (float(y[pads == 0].mean()) + float(y[pads == 1].mean()))
 
     def _detach(self, *, now: bool = False) -> None:
         """Drop the grasp constraint. The released link touches the robot again once it is clear of the pads
@@ -798,13 +807,13 @@ class SimGripper:
         pad would shoot it out."""
         self.sim.data.eq_active[self._weld] = 0
         self.held_body = None
-        if self._held_bits is not None and (now or self._clear_of_pads()):
+        if self._held_bits is not None and (now or self._clear_of_hand()):
             geoms, contype, conaffinity = self._held_bits
             self.sim.model.geom_contype[geoms] = contype
             self.sim.model.geom_conaffinity[geoms] = conaffinity
             self._held_bits = None
 
-    def _clear_of_pads(self, margin: float = 0.0005) -> bool:
+    def _clear_of_hand(self, margin: float = 0.0005) -> bool:
         """True if no formerly held geom is within ``margin`` of the hand or its fingers."""
         geoms = self._held_bits[0] if self._held_bits is not None else ()
         m, d = self.sim.model, self.sim.data
