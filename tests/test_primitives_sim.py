@@ -155,7 +155,7 @@ def test_runner_resumes_after_a_kill_without_losing_finished_attempts(cache, tmp
 
 def test_contact_guard_trips_on_a_change_of_the_wrist_force_not_on_its_offset():
     from harnesspick.devices.interfaces import WrenchSample
-    from harnesspick.primitives.regrasp import ContactGuard
+    from harnesspick.primitives.guards import ContactGuard
 
     class Stream:  # a scripted wrist sensor: a constant 6.8 N offset (hand weight after re-orientation)
         def __init__(self):

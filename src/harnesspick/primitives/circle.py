@@ -20,9 +20,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Pose
+from harnesspick.primitives.guards import ForceGuard
 from harnesspick.primitives.pick import PrimitiveLog
 from harnesspick.primitives.spin import OMEGA_HAT, THETA5_HAT, spin
-from harnesspick.primitives.swing import ForceGuard
 
 ACTIONS = ("a_dl", "a_h", "a_hs", "a_f", "a_fs", "a_tf", "a_tfs")
 # Original full-helix waypoints relative to its start o = (0.537, 0.160, 0.320) m (z as a fraction of the rise).

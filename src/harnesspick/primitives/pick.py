@@ -15,6 +15,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, MotionResult, Pose, WrenchSample
+from harnesspick.primitives.guards import ForceGuard
 
 # The simulated and the original hand both put the TCP 9 mm behind the fingertips (nextage-kinematics sec. 4).
 TCP_BEHIND_TIPS = 0.009
@@ -81,19 +82,11 @@ def grasp(
     # Tare at rest: hold still for longer than the sensor's tare window so no motion transients remain.
     log.motions.append(arm.move_joints(arm.joint_positions(), duration=tare_settle))
     ft.tare()
-    blocked: list[str] = []
-
-    def guard() -> bool:  # unguarded, a hand driven into a wall reached 450 N (measured)
-        f = np.asarray(ft.latest().force, float)
-        if not np.isfinite(f).all() or np.linalg.norm(f) > f_max:
-            blocked.append(f"|F| {np.linalg.norm(f):.1f} N > F_max {f_max:.1f} N")
-            return True
-        return False
-
+    guard = ForceGuard(ft, None, f_max).begin()  # unguarded, a hand driven into a wall reached 450 N (measured)
     res = arm.move_tool(target, speed_scale=0.5 * speed_scale, linear=True, monitor=guard)
     log.motions.append(res)
     if not res.completed:
-        why = f"blocked, {blocked[0]}" if blocked else res.reason
+        why = f"blocked, {guard.reason}" if guard.safety else res.reason
         log.ok, log.message = False, f"descent failed: {why}"
         return log
     gripper.close()

@@ -36,8 +36,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose
+from harnesspick.primitives.guards import ContactGuard, ForceGuard
 from harnesspick.primitives.pick import PrimitiveLog
-from harnesspick.primitives.swing import LIMIT_MARGIN, ForceGuard
+from harnesspick.primitives.swing import LIMIT_MARGIN
 
 
 def tool_frame(approach: Sequence[float], x_axis: Sequence[float]) -> np.ndarray:
@@ -67,25 +68,6 @@ def _torque(arm: Arm, ft: ForceTorqueSensor, settle: float, window: float) -> np
     arm.move_joints(arm.joint_positions(), duration=window)
     s = [x.torque for x in ft.read_since(t0) if x.t > t0] or [ft.latest().torque]
     return np.mean(np.asarray(s, float), axis=0)
-
-
-class ContactGuard:
-    """Stops a motion when the wrist force changes by more than ``threshold`` (N) from its value at the start: a
-    finger pushing the cable that the other gripper (or the main one) holds. The main arm's sensor feels both arms'
-    contacts with the harness while the main gripper or the support holds it."""
-
-    def __init__(self, ft: ForceTorqueSensor, threshold: float):
-        self.ft, self.threshold = ft, threshold
-        self.f0 = np.asarray(ft.latest().force, float)
-        self.hit = False
-        self.reason = ""
-
-    def __call__(self) -> bool:
-        f = np.asarray(self.ft.latest().force, float)
-        dv = float(np.linalg.norm(f - self.f0))
-        if dv > self.threshold:
-            self.hit, self.reason = True, f"contact: wrist force changed by {dv:.1f} N"
-        return self.hit
 
 
 def regrasp(

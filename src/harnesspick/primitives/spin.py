@@ -10,8 +10,9 @@ from __future__ import annotations
 import math
 
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor
+from harnesspick.primitives.guards import ForceGuard
 from harnesspick.primitives.pick import PrimitiveLog
-from harnesspick.primitives.swing import ForceGuard, swing
+from harnesspick.primitives.swing import swing
 
 THETA5_HAT = 5 * math.pi / 12
 OMEGA_HAT = math.pi

@@ -16,80 +16,15 @@ Semantics (documented choices):
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, MotionResult, WrenchSample
+from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, MotionResult
+from harnesspick.primitives.guards import ForceGuard
 from harnesspick.primitives.pick import PrimitiveLog
 
 WRIST = (3, 4, 5)
 LIMIT_MARGIN = 0.02  # rad kept from the joint limits
-
-
-@dataclass
-class ForceGuard:
-    """A motion monitor on the (already tared) wrist sensor.
-
-    Stops the motion when Fz > ``f_stop`` (if given) and, for safety, when |F| > ``f_max`` or the force is
-    not finite or the sensor raises. ``stopped`` / ``safety`` / ``reason`` say what happened; ``peak_fz`` and
-    ``peak_force`` track the largest values seen.
-    """
-
-    ft: ForceTorqueSensor
-    f_stop: float | None = None
-    f_max: float = 25.0
-    stopped: bool = False
-    safety: bool = False
-    reason: str = ""
-    peak_fz: float = -np.inf
-    peak_force: float = 0.0
-    t_start: float = field(default=0.0)
-
-    def begin(self, f_stop: float | None = None) -> ForceGuard:
-        """Reset before a motion (optionally with a new F_stop); returns self."""
-        self.f_stop = f_stop if f_stop is not None else self.f_stop
-        self.stopped = self.safety = False
-        self.reason = ""
-        self.peak_fz, self.peak_force = -np.inf, 0.0
-        self.t_start = self._now()
-        return self
-
-    def _now(self) -> float:
-        try:
-            return float(self.ft.latest().t)
-        except Exception:  # noqa: BLE001 - the clock only bounds read_since
-            return 0.0
-
-    def __call__(self) -> bool:
-        if self.stopped or self.safety:
-            return True
-        try:
-            s = self.ft.latest()
-        except Exception as e:  # noqa: BLE001 - fail-safe: any sensor problem stops the arm
-            self.safety, self.reason = True, f"force sensor error: {type(e).__name__}: {e}"
-            return True
-        f = np.asarray(s.force, float)
-        if not np.isfinite(f).all():
-            self.safety, self.reason = True, f"non-finite force at t={s.t:.3f} s"
-            return True
-        mag = float(np.linalg.norm(f))
-        self.peak_force = max(self.peak_force, mag)
-        self.peak_fz = max(self.peak_fz, float(f[2]))
-        if mag > self.f_max:
-            self.safety, self.reason = True, f"|F| {mag:.2f} N > F_max {self.f_max:.2f} N at t={s.t:.2f} s"
-            return True
-        if self.f_stop is not None and f[2] > self.f_stop:
-            self.stopped, self.reason = True, f"Fz {f[2]:.2f} N > F_stop {self.f_stop:.2f} N at t={s.t:.2f} s"
-            return True
-        return False
-
-    def samples(self) -> list[WrenchSample]:
-        """The samples since :meth:`begin`."""
-        try:
-            return [s for s in self.ft.read_since(self.t_start) if s.t >= self.t_start]
-        except Exception:  # noqa: BLE001
-            return []
 
 
 def wrist_targets(

@@ -11,10 +11,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose
+from harnesspick.primitives.guards import ForceGuard
 from harnesspick.primitives.pick import PrimitiveLog
-from harnesspick.primitives.swing import ForceGuard
 
 
 def _hold(arm: Arm, seconds: float) -> None:
@@ -24,8 +25,8 @@ def _hold(arm: Arm, seconds: float) -> None:
 
 def _roll_pi(q: np.ndarray) -> np.ndarray:
     """Quaternion (w, x, y, z) rotated by pi about its own z (approach) axis."""
-    w, x, y, z = (float(v) for v in q)
-    return np.array([-z, y, -x, w])  # q * (0, 0, 0, 1)
+    r = Rotation.from_quat(np.roll(np.asarray(q, float), -1)) * Rotation.from_rotvec([0.0, 0.0, np.pi])
+    return np.roll(r.as_quat(), 1)
 
 
 def monitored_move(
