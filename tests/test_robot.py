@@ -157,7 +157,7 @@ def test_monitor_stops_within_one_control_period():
     sim, robot = _robot()
     arm = robot.right
     q0 = arm.joint_positions()
-    arm.move_joints(q0 + np.array([0.0, 0.0, 0.0, 1.5, 1.2, 2.5]))
+    assert arm.move_joints(q0 + np.array([0.0, 0.0, 0.0, 1.5, -1.2, 2.5])).completed
     rec = _recorder(sim, arm)
     calls = []
 
@@ -384,3 +384,37 @@ def test_roll_pi_turns_a_tool_pose_about_its_own_approach_axis():
         f = Rotation.from_quat(np.roll(_roll_pi(q), -1)).as_matrix()
         m = r.as_matrix()
         assert np.allclose(f[:, 2], m[:, 2]) and np.allclose(f[:, 0], -m[:, 0]) and np.allclose(f[:, 1], -m[:, 1])
+
+
+def test_arm_refuses_to_fold_its_hand_into_itself():
+    """The robot's own geoms never collide in the physics, so the arm checks its path: J4 +1.2 rad from the init pose
+    folds the hand into the elbow box (about 50 mm deep); the move is refused and the arm stays where it was."""
+    sim, robot = _robot()
+    arm = robot.right
+    q0 = arm.joint_positions()
+    assert arm.hand_clearance() > 0.05
+    fold = q0 + np.array([0.0, 0.0, 0.0, 1.5, 1.2, 2.5])
+    assert arm.hand_clearance(fold) < 0
+    res = arm.move_joints(fold)
+    assert not res.completed and not res.stopped_by_monitor
+    assert "self-collision" in res.reason and "RHAND_body" in res.reason, res.reason
+    assert np.abs(arm.joint_positions() - q0).max() < 1e-3
+    # the mirror-image bend is clear, and it runs
+    assert arm.move_joints(q0 + np.array([0.0, 0.0, 0.0, 1.5, -1.2, 2.5])).completed
+
+
+def test_ik_keeps_the_hand_clear_of_the_arm():
+    """Tool down above the bin: at 0.10 m the IK finds a posture with the hand >= 20 mm from the arm; at 0.40 m
+    (where the unconstrained IK folded the hand 30-40 mm into the elbow) the move is refused, not run through itself."""
+    from harnesspick.primitives.regrasp import tool_frame
+
+    down = tool_frame((0, 0, -1), (0, 1, 0))
+    sim, robot = _robot()
+    arm = robot.right
+    assert arm.move_tool(Pose(np.array([0.40, -0.25, -0.05]), down), linear=False).completed
+    res = arm.move_tool(Pose(np.array([0.40, -0.25, 0.10]), down))
+    assert res.completed, res.reason
+    assert arm.hand_clearance() >= 0.019
+    res = arm.move_tool(Pose(np.array([0.40, -0.25, 0.40]), down))
+    assert not res.completed
+    assert arm.hand_clearance() >= 0.019

@@ -31,7 +31,7 @@ import numpy as np
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose, WrenchSample
 from harnesspick.policy.config import PolicyConfig
 from harnesspick.policy.tuning import OnlineTuner
-from harnesspick.primitives.circle import circle
+from harnesspick.primitives.circle import circle, helix_height
 from harnesspick.primitives.pick import PrimitiveLog, grasp
 from harnesspick.primitives.regrasp import TOOL_DOWN, regrasp
 from harnesspick.primitives.spin import spin
@@ -360,8 +360,11 @@ class OpenLoop:
             if not a.grasp_first(candidates):
                 raise _End("grasp_failed", "no grasp candidate could be reached and closed on")
             safe = p.main_bin_center[2] + p.main_bin_size[2] + p.safe_clearance
-            a.record(lift_monitored(dev.main, dev.ft, p.lift_height, None, th.f_max, lc.lift_speed,
-                                    via_height=safe, then=(*p.lift_xy, p.lift_height)))
+            # A helix rises while it circles: start it that much lower, so it ends at the lift height (the arm
+            # holds the tool down no higher, see CellPoses.lift_height).
+            z = p.lift_height - (helix_height(act, c.circle.rise) if act else 0.0)
+            a.record(lift_monitored(dev.main, dev.ft, z, None, th.f_max, lc.lift_speed,
+                                    via_height=min(safe, z), then=(*p.lift_xy, z)))
             if act is not None and act > 0:
                 a.decide(f"circling action {act}")
                 a.record(circle(dev.main, dev.ft, act, scale_xy=c.circle.scale_xy, rise=c.circle.rise,

@@ -39,7 +39,6 @@ class SwingConfig(_Model):
     omega: float = Field(math.pi / 2, gt=0, description="peak joint speed of the swing (rad/s)")
     n: int = Field(2, ge=1, description="repeats (out and back each)")
     bilateral: bool = Field(False, description="alternate the stroke direction (+theta, -theta, ...)")
-    pose: Vec3 = Field((0.33, -0.25, 0.22), description="TCP (pointing down) where the swing is done")
 
 
 class SpinConfig(_Model):
@@ -124,14 +123,25 @@ class CellPoses(_Model):
         " in 7 of 8 bins; 0.065 m -> 8 of 10, 2 unreachable, one bin without a grasp",
     )
     lift_height: float = Field(
-        0.40,
-        description="TCP z after the lift (Algorithm 1's 'Lift'): 0.60 m above the main bin floor, as the original"
-        " lifted to z 0.600 about 0.55 m above its bin (original-code-facts sec. 3); lower, a 0.74 m harness held"
-        " near an end still lies over the bin rim and is dragged back into the bin during transport (measured at"
-        " 0.22 m)",
+        0.10,
+        description="TCP z after the lift (Algorithm 1's 'Lift'), 0.30 m above the main bin floor: the highest the"
+        " simulated arm holds the tool down without its hand entering its own elbow (sim.self_collision; measured"
+        " with the robot's IK at (0.40, -0.25): every yaw reachable with >= 25 mm clearance through the swing and"
+        " spin at 0.10 m, 18 mm at 0.12 m; at the former 0.40 m the hand was 30-40 mm inside the elbow box). The"
+        " original lifted to z 0.600 in its own frame, about 0.55 m above its bin (original-code-facts sec. 3)",
     )
-    lift_xy: tuple[float, float] = Field((0.33, -0.25), description="re-lifts go back above the bin here")
-    transport: Vec3 = Field((0.12, -0.60, 0.40), description="TCP above the goal bin centre at the end of Transport")
+    lift_xy: tuple[float, float] = Field(
+        (0.40, -0.25),
+        description="the lift ends here, above the bin's far half: further out the arm is less folded and reaches"
+        " higher (at x 0.35 the tool-down limit is about 0.08 m)",
+    )
+    transport: Vec3 = Field(
+        (0.12, -0.64, 0.20),
+        description="TCP over the goal bin's far half at the end of Transport, 0.50 m above its floor: reached tool"
+        " down with >= 33 mm hand clearance for 6 of 9 yaws (the move may roll the tool about its axis). Lower (0.12 m"
+        " over the centre), the tail of a harness held near its end stayed draped over the main bin's wall and landed"
+        " between the bins",
+    )
     put_height: float = Field(
         -0.10,
         description="TCP z where the harness is released: 8 cm above the goal bin rim, so a hanging harness is lowered"

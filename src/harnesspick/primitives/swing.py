@@ -8,6 +8,10 @@ Semantics (documented choices):
   at the end (the spin is Swing((0, 0, theta5_hat), omega_hat, 2) bilateral: +theta5, -theta5, back).
 * Joint limits: a target beyond a joint's range first tries the other direction (if it fits, the flip is
   logged), else it is clamped into the range with a margin; every clamp is logged.
+* Self-collision: an arm that reports ``hand_clearance(q)`` (the simulated one does) gets strokes that keep the
+  hand clear of its own arm: if the commanded directions would bring the hand within ``MIN_CLEARANCE`` of the
+  arm or body along the stroke, the other sign combinations of the moving joints are tried and the clearest one is
+  used (logged). Folded tool-down, J4 +60 deg would swing the hand into the elbow.
 * Speed: ``omega`` is the peak joint speed. The motion is a synchronised joint move whose speed scale is
   chosen so that the fastest-moving joint peaks at omega and no joint exceeds min(omega, its own limit). If
   omega cannot be reached within the robot's speed limits it is clamped (logged) to what the limits allow.
@@ -15,6 +19,7 @@ Semantics (documented choices):
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 
 import numpy as np
@@ -25,6 +30,7 @@ from harnesspick.primitives.pick import PrimitiveLog
 
 WRIST = (3, 4, 5)
 LIMIT_MARGIN = 0.02  # rad kept from the joint limits
+MIN_CLEARANCE = 0.02  # m between the hand and the rest of the robot along a stroke (the IK keeps the same)
 
 
 def wrist_targets(
@@ -49,7 +55,42 @@ def wrist_targets(
                 notes.append(f"J{j} target {t:.3f} clamped to {c:.3f} rad (limits {lo[j]:.3f}..{hi[j]:.3f})")
                 t = c
         target[j] = t
+    clearance = getattr(arm, "hand_clearance", None)
+    if clearance is not None:
+        target = _clear_of_arm(clearance, lo, hi, np.asarray(q0, float), target, notes)
     return target, notes
+
+
+def _stroke_clearance(clearance, q0: np.ndarray, target: np.ndarray, samples: int = 6) -> float:
+    return min(clearance(q0 + s * (target - q0)) for s in np.linspace(0.0, 1.0, samples)[1:])
+
+
+def _clear_of_arm(clearance, lo, hi, q0: np.ndarray, target: np.ndarray, notes: list[str]) -> np.ndarray:
+    """Flip stroke directions (J3..J5) when the planned stroke would bring the hand into the arm."""
+    best_c = _stroke_clearance(clearance, q0, target)
+    if best_c >= MIN_CLEARANCE:
+        return target
+    moving = [j for j in WRIST if abs(target[j] - q0[j]) > 1e-9]
+    best = target
+    for flips in itertools.product((False, True), repeat=len(moving)):
+        if not any(flips):
+            continue
+        cand = target.copy()
+        for j, f in zip(moving, flips, strict=True):
+            if f:
+                cand[j] = q0[j] - (target[j] - q0[j])
+        if np.any(cand < lo + LIMIT_MARGIN - 1e-9) or np.any(cand > hi - LIMIT_MARGIN + 1e-9):
+            continue
+        c = _stroke_clearance(clearance, q0, cand)
+        if c > best_c + 1e-4:
+            best, best_c = cand, c
+            if c >= MIN_CLEARANCE:
+                break
+    flipped = [f"J{j}" for j in moving if np.sign(best[j] - q0[j]) != np.sign(target[j] - q0[j])]
+    if flipped:
+        notes.append(f"{', '.join(flipped)} direction flipped to keep the hand clear of the arm"
+                     f" ({best_c * 1000:.0f} mm)")
+    return best
 
 
 def speed_scale_for(arm: Arm, start: np.ndarray, target: np.ndarray, omega: float) -> tuple[float, float, str]:

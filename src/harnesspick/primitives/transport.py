@@ -23,17 +23,32 @@ def _hold(arm: Arm, seconds: float) -> None:
         arm.move_joints(arm.joint_positions(), duration=seconds)
 
 
-def _roll_pi(q: np.ndarray) -> np.ndarray:
-    """Quaternion (w, x, y, z) rotated by pi about its own z (approach) axis."""
-    r = Rotation.from_quat(np.roll(np.asarray(q, float), -1)) * Rotation.from_rotvec([0.0, 0.0, np.pi])
+def _roll(q: np.ndarray, angle: float) -> np.ndarray:
+    """Quaternion (w, x, y, z) rotated by ``angle`` about its own z (approach) axis."""
+    r = Rotation.from_quat(np.roll(np.asarray(q, float), -1)) * Rotation.from_rotvec([0.0, 0.0, angle])
     return np.roll(r.as_quat(), 1)
+
+
+def _roll_pi(q: np.ndarray) -> np.ndarray:
+    """Quaternion (w, x, y, z) rotated by pi about its own z (approach) axis: the same parallel-jaw grasp."""
+    return _roll(q, np.pi)
+
+
+def _unreachable(res) -> bool:
+    return not res.completed and not res.stopped_by_monitor and ("IK" in res.reason or "self-collision" in res.reason)
 
 
 def monitored_move(
     arm: Arm, ft: ForceTorqueSensor, position: Sequence[float], f_stop: float | None, f_max: float,
     speed_scale: float = 0.4, name: str = "move", linear: bool = True, quaternion: np.ndarray | None = None,
+    free_yaw: bool = False,
 ) -> PrimitiveLog:
-    """Move the TCP to ``position`` (current orientation unless given) while watching the wrist force."""
+    """Move the TCP to ``position`` (current orientation unless given) while watching the wrist force.
+
+    A target the arm cannot reach (IK or self-collision) is retried as a joint move, then rolled by pi about the
+    tool axis (the same parallel-jaw grasp), and with ``free_yaw`` also by +-pi/2 (where the yaw does not matter,
+    as over the goal bin).
+    """
     guard = ForceGuard(ft, f_stop, f_max).begin()
     start = arm.tool_pose()
     q = start.quaternion if quaternion is None else quaternion
@@ -41,13 +56,15 @@ def monitored_move(
     log = PrimitiveLog(name, {"target": [float(x) for x in position], "f_stop": f_stop, "f_max": f_max,
                               "speed_scale": speed_scale, "from": [float(x) for x in start.position]})
     res = arm.move_tool(target, speed_scale=speed_scale, monitor=guard, linear=linear)
-    if not res.completed and not res.stopped_by_monitor and linear and "IK" in res.reason:
+    if _unreachable(res) and linear:
         res = arm.move_tool(target, speed_scale=speed_scale, monitor=guard, linear=False)  # joint-space fallback
-    if not res.completed and not res.stopped_by_monitor and "IK" in res.reason and quaternion is None:
-        # A parallel-jaw grasp is the same grasp rolled by pi about the approach axis: try that orientation.
-        flipped = Pose(target.position, _roll_pi(target.quaternion))
-        res = arm.move_tool(flipped, speed_scale=speed_scale, monitor=guard, linear=False)
-        log.params["rolled_pi"] = True
+    rolls = (np.pi, np.pi / 2, -np.pi / 2) if free_yaw else (np.pi,)
+    for angle in rolls if quaternion is None else ():
+        if not _unreachable(res):
+            break
+        rolled = Pose(target.position, _roll(target.quaternion, angle))
+        res = arm.move_tool(rolled, speed_scale=speed_scale, monitor=guard, linear=False)
+        log.params["rolled"] = float(angle)
     log.motions.append(res)
     log.forces = guard.samples()
     log.params.update({"stopped": guard.stopped, "peak_fz": float(guard.peak_fz),
@@ -100,7 +117,7 @@ def transport(
     speed_scale: float = 0.4,
 ) -> PrimitiveLog:
     """Carry the held harness to the TCP position ``goal`` above the goal bin, stopping when Fz > F_stop."""
-    return monitored_move(arm, ft, goal, f_stop, f_max, speed_scale, name="transport")
+    return monitored_move(arm, ft, goal, f_stop, f_max, speed_scale, name="transport", free_yaw=True)
 
 
 def put(

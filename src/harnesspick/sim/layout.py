@@ -56,9 +56,10 @@ class CellLayout(BaseModel):
     the wall between the bins (its set shape sticks out 10-20 cm sideways from the gripper)."""
     camera: CameraConfig = CameraConfig()
     lift_point: tuple[float, float, float] = Field(
-        (0.36, -0.15, 0.20),
-        description="TCP position (WAIST) a lift ends at, tool down, 38 cm above the main bin floor: the "
-        "original cell lifted to a fixed pose above its bin (original-code-facts sec. 3); IK-checked reachable",
+        (0.40, -0.25, 0.10),
+        description="TCP position (WAIST) a lift ends at, tool down, 30 cm above the main bin floor: the highest the"
+        " right arm holds the tool down there without its hand entering its own elbow (sim.self_collision; the"
+        " policy's CellPoses uses the same point)",
     )
 
     def to_world(self, p_waist: tuple[float, float, float] | np.ndarray) -> np.ndarray:

@@ -29,6 +29,7 @@ Control model (documented choices):
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -61,6 +62,7 @@ from harnesspick.sim.robot_model import (
     mirror_pose,
     robot_only_model,
 )
+from harnesspick.sim.self_collision import HandClearance, hand_geoms, obstacle_geoms
 
 
 class ControlConfig(BaseModel):
@@ -101,6 +103,16 @@ class ControlConfig(BaseModel):
     ik_max_iter: int = Field(60, description="Max IK iterations per waypoint (final waypoint: 3x).")
     ik_fail_pos: float = Field(2e-3, description="Refuse a Cartesian move whose IK misses by more than this (m).")
     ik_fail_rot: float = Field(0.02, description="... or by more than this (rad).")
+    self_clearance: float = Field(
+        0.002,
+        ge=0,
+        description="Refuse an arm motion whose path brings the hand closer than this to the arm's own links J0..J3 or"
+        " the body (m; sim.self_collision): a collision, with 2 mm for the sampling of the path (every 0.05 rad)."
+        " The IK keeps ``ik_self_clearance`` at its waypoints.",
+    )
+    ik_self_clearance: float = Field(
+        0.02, ge=0, description="Distance the IK keeps between the hand and the rest of the robot (m)."
+    )
     gripper_timeout: float = Field(1.0, description="Max time open()/close() wait for the jaws to settle (s).")
     gripper_settle_speed: float = Field(2e-3, description="Jaw width rate (m/s) regarded as settled/blocked.")
 
@@ -427,8 +439,15 @@ class _JointMover:
                 prof = _Profile(prof.V / k, prof.A / (k * k), prof.tau)
             elif duration < prof.T - 1e-9:
                 msg = _join(msg, f"duration {duration:.3f} s too short for the limits, took {prof.T:.3f} s")
+        refused = self._check_path(waypoints)
+        if refused:
+            return MotionResult(False, False, 0.0, _join(reason, msg, refused), g.q())
         self.last_plan = (g.sim.time, path, prof)
         return _execute(g, path, prof, c, monitor, self._stop, _join(reason, msg))
+
+    def _check_path(self, waypoints: np.ndarray) -> str:
+        """Why the path must not run ('' = fine); the arms check self-collision."""
+        return ""
 
     def planned_positions(self, t: float) -> np.ndarray:
         """Joint positions the last motion planned for simulation time ``t`` (for tracking checks)."""
@@ -483,6 +502,24 @@ def _rot_to_quat(r: Rotation) -> np.ndarray:
     return q if q[0] >= 0 else -q
 
 
+def _self_collision_limit(model: mujoco.MjModel, side: ArmSide, clearance: float) -> mink.CollisionAvoidanceLimit:
+    """mink collision avoidance between the hand and its arm/body (``sim.self_collision`` pairs).
+
+    The robot's geoms never collide with each other (bits 4 / 3), which mink's pair filter also reads, so the
+    limit is built on a copy of the model whose geoms pass that filter; the copy only serves the distances.
+    """
+    probe = copy.copy(model)
+    probe.geom_contype[:] = 1
+    probe.geom_conaffinity[:] = 1
+    hands, obstacles = hand_geoms(probe, side), obstacle_geoms(probe, side)
+    limit = mink.CollisionAvoidanceLimit(
+        probe, [(hands, obstacles)], minimum_distance_from_collisions=clearance,
+        collision_detection_distance=clearance + 0.03,
+    )
+    limit.model = model  # distances are identical on the original; keep its (IK) data consistent
+    return limit
+
+
 class _ArmIK:
     """mink differential IK of one arm's TCP on the robot-only model (all other joints frozen)."""
 
@@ -497,6 +534,8 @@ class _ArmIK:
         frozen = [i for i in range(m.nv) if i not in arm_dofs]
         self.constraints = [mink.DofFreezingTask(m, dof_indices=frozen)]
         self.limits = [mink.ConfigurationLimit(m)]
+        if ctrl.ik_self_clearance > 0:
+            self.limits.append(_self_collision_limit(m, side, ctrl.ik_self_clearance))
         self.arm_q = np.array([m.jnt_qposadr[m.joint(n).id] for n in names])
         self.all_names = [CHEST_JOINT, *arm_joint_names("left"), *arm_joint_names("right")]
         self.all_q = np.array([m.jnt_qposadr[m.joint(n).id] for n in self.all_names])
@@ -561,6 +600,7 @@ class SimArm(_JointMover):
         self._all = [CHEST_JOINT, *arm_joint_names("left"), *arm_joint_names("right")]
         self._all_q = np.array([m.jnt_qposadr[m.joint(n).id] for n in self._all])
         self._ik: _ArmIK | None = None
+        self._hand_clearance: HandClearance | None = None
         self.last_ik_time = 0.0  # wall time (s) of the last move_tool's IK, for benchmarking
 
     @property
@@ -568,6 +608,36 @@ class SimArm(_JointMover):
         if self._ik is None:
             self._ik = _ArmIK(self.side, self.robot_cfg, self.ctrl)
         return self._ik
+
+    def hand_clearance(self, q: Sequence[float] | None = None) -> float:
+        """Distance (m) from this arm's hand to its own links J0..J3 and the body at joints ``q`` (default: now).
+
+        Negative = the shapes overlap. See :mod:`harnesspick.sim.self_collision`."""
+        q = self.group.q() if q is None else np.asarray(q, float)
+        return self._clearance(q)[0]
+
+    @property
+    def _clearance(self) -> HandClearance:
+        if self._hand_clearance is None:
+            self._hand_clearance = HandClearance(robot_only_model(self.robot_cfg), self.side)
+        return self._hand_clearance
+
+    def _check_path(self, waypoints: np.ndarray) -> str:
+        """Refuse a path on which the hand would come within ``ctrl.self_clearance`` of the arm or body.
+
+        A path that starts closer than that may run if it never gets closer than where it started (a way out)."""
+        limit = self.ctrl.self_clearance
+        if limit <= 0:
+            return ""
+        dist, pair, _ = self._clearance.along(waypoints)
+        if dist >= limit:
+            return ""
+        start, _ = self._clearance(np.asarray(waypoints[0], float))
+        if dist >= min(start, limit) - 1e-4:
+            return ""
+        what = f"{-dist * 1000:.0f} mm into" if dist < 0 else f"{dist * 1000:.0f} mm from"
+        pair = pair.replace(" - ", f" {what} ")
+        return f"self-collision: the path would bring {pair} (limit {limit * 1000:.0f} mm)"
 
     def tool_pose(self) -> Pose:
         """TCP pose (between the fingertips; z = approach) in the WAIST frame."""
