@@ -27,10 +27,17 @@ def test_wrist_sensor_reads_the_weight_of_a_held_harness(cache):
     assert cell.held("right") == [0]
     lg = lift(cell.robot.right, cell.ft, cell.cfg.layout.lift_point, f_stop=1e9)
     assert lg.ok and lg.motions[-1].completed, lg.message
+    # 0.30 m above the main bin floor the 0.74 m harness still touches it (the tool-down height limit,
+    # docs/closed-loop.md): carry it over the goal bin, 0.50 m above that bin's floor, where it hangs free
+    from harnesspick.policy.config import CellPoses
+    from harnesspick.primitives.transport import transport
+
+    tr = transport(cell.robot.right, cell.ft, CellPoses().transport, None, 1e9)
+    assert tr.ok, tr.message
     from harnesspick.sim.engine import body_speeds
 
     m, d = cell.sim.model, cell.sim.data
-    for _ in range(40):  # wait until the hanging harness has stopped swinging ("when still")
+    for _ in range(120):  # wait until the hanging harness has stopped swinging ("when still"; transport sets it going)
         cell.robot.hold(0.25)
         if body_speeds(m, d, ids).max() < 0.03:
             break

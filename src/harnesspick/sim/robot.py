@@ -104,11 +104,11 @@ class ControlConfig(BaseModel):
     ik_fail_pos: float = Field(2e-3, description="Refuse a Cartesian move whose IK misses by more than this (m).")
     ik_fail_rot: float = Field(0.02, description="... or by more than this (rad).")
     self_clearance: float = Field(
-        0.002,
-        ge=0,
+        -0.002,
         description="Refuse an arm motion whose path brings the hand closer than this to the arm's own links J0..J3 or"
-        " the body (m; sim.self_collision): a collision, with 2 mm for the sampling of the path (every 0.05 rad)."
-        " The IK keeps ``ik_self_clearance`` at its waypoints.",
+        " the body (m; sim.self_collision; negative = overlap of the collision shapes, which bound the real links"
+        " from outside): 2 mm of overlap are tolerated for the sampling of the path (every 0.05 rad). The IK keeps"
+        " ``ik_self_clearance`` at its waypoints where it can.",
     )
     ik_self_clearance: float = Field(
         0.02, ge=0, description="Distance the IK keeps between the hand and the rest of the robot (m)."
@@ -626,8 +626,8 @@ class SimArm(_JointMover):
         """Refuse a path on which the hand would come within ``ctrl.self_clearance`` of the arm or body.
 
         A path that starts closer than that may run if it never gets closer than where it started (a way out)."""
-        limit = self.ctrl.self_clearance
-        if limit <= 0:
+        limit = self.ctrl.self_clearance  # -inf switches the check off
+        if not np.isfinite(limit):
             return ""
         dist, pair, _ = self._clearance.along(waypoints)
         if dist >= limit:
@@ -637,7 +637,7 @@ class SimArm(_JointMover):
             return ""
         what = f"{-dist * 1000:.0f} mm into" if dist < 0 else f"{dist * 1000:.0f} mm from"
         pair = pair.replace(" - ", f" {what} ")
-        return f"self-collision: the path would bring {pair} (limit {limit * 1000:.0f} mm)"
+        return f"self-collision: the path would bring {pair} (limit {limit * 1000:+.0f} mm)"
 
     def tool_pose(self) -> Pose:
         """TCP pose (between the fingertips; z = approach) in the WAIST frame."""
@@ -680,6 +680,22 @@ class SimArm(_JointMover):
                 best = cand
         return best
 
+    def _line_waypoints(
+        self, q_now: np.ndarray, p0: np.ndarray, p1: np.ndarray, r0: Rotation, r1: Rotation, dist: float, angle: float
+    ) -> tuple[list[np.ndarray], float, float]:
+        """IK waypoints along the straight TCP line p0 -> p1 (orientation slerp), from the IK's current state."""
+        c = self.ctrl
+        n = int(max(1, np.ceil(dist / c.ik_step), np.ceil(angle / c.ik_rot_step)))
+        slerp = Slerp([0.0, 1.0], Rotation.concatenate([r0, r1]))
+        waypoints = [q_now]
+        ep = er = 0.0
+        for k in range(1, n + 1):
+            u = k / n
+            iters = c.ik_max_iter * (3 if k == n else 1)
+            q, ep, er = self.ik.solve(p0 + u * (p1 - p0), slerp([u])[0], iters)
+            waypoints.append(q)
+        return waypoints, ep, er
+
     def _arm_slice(self) -> slice:
         return slice(1, 7) if self.side == "left" else slice(7, 13)
 
@@ -703,19 +719,20 @@ class SimArm(_JointMover):
         q_now = self.group.q()
         self.ik.set_state(self.sim.data.qpos[self._all_q].copy())
         if linear:
-            n = int(max(1, np.ceil(dist / c.ik_step), np.ceil(angle / c.ik_rot_step)))
-            slerp = Slerp([0.0, 1.0], Rotation.concatenate([r0, r1]))
-            waypoints = [q_now]
-            for k in range(1, n + 1):
-                u = k / n
-                iters = c.ik_max_iter * (3 if k == n else 1)
-                q, ep, er = self.ik.solve(p0 + u * (p1 - p0), slerp([u])[0], iters)
-                waypoints.append(q)
+            waypoints, ep, er = self._line_waypoints(q_now, p0, p1, r0, r1, dist, angle)
         else:
             q, ep, er = self.ik.solve(p1, r1, 3 * c.ik_max_iter)
             if ep > c.ik_fail_pos or er > c.ik_fail_rot:
                 q, ep, er = self._solve_from_seeds(p1, r1, q, ep, er)
             waypoints = [q_now, q]
+            ok = ep <= c.ik_fail_pos and er <= c.ik_fail_rot
+            if ok and self._check_path(np.array(waypoints)):
+                # The straight joint line would fold the hand into the arm: take the Cartesian line, whose IK
+                # waypoints keep clear (a detour a planner would find), if it reaches.
+                self.ik.set_state(self.sim.data.qpos[self._all_q].copy())
+                line, lep, ler = self._line_waypoints(q_now, p0, p1, r0, r1, dist, angle)
+                if lep <= c.ik_fail_pos and ler <= c.ik_fail_rot:
+                    waypoints, ep, er, linear = line, lep, ler, True
         self.last_ik_time = time.perf_counter() - tic
         if ep > c.ik_fail_pos or er > c.ik_fail_rot:
             return MotionResult(
