@@ -1,0 +1,92 @@
+"""How high can the simulated right arm hold the tool straight down without folding its hand into itself?
+
+For each TCP point (x, y) and height z, the robot's own IK (which keeps 20 mm of hand clearance) is run from the
+bin upward, as a lift goes, for nine yaws about the tool axis (each also rolled by pi, the same parallel-jaw grasp).
+It prints how many yaws reach the point and the worst hand clearance (mm) over the pose and the default swing
+and spin strokes started there (the swing flips directions that would fold the hand, as the primitive does).
+
+    python bench/bench_posture.py                       # the default lift point and goal pose
+    python bench/bench_posture.py --x 0.35 0.40 --y -0.25 --z 0.05 0.10 0.15
+
+Ends with one JSON line {"x,y,z": [reached yaws, worst clearance mm], ...}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+import harnesspick  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
+from harnesspick.policy.config import PolicyConfig
+from harnesspick.primitives.regrasp import TOOL_DOWN
+from harnesspick.primitives.swing import _stroke_clearance, wrist_targets
+from harnesspick.sim.robot import ControlConfig, _ArmIK, _quat_to_rot, named_poses
+from harnesspick.sim.robot_model import RobotConfig, arm_limits, robot_only_model
+from harnesspick.sim.self_collision import HandClearance
+
+
+class _ArmModel:
+    """What the swing's direction choice needs from an arm, on the robot-only model."""
+
+    def __init__(self) -> None:
+        self.lo, self.hi, _ = arm_limits("right")
+        self.hc = HandClearance(robot_only_model(RobotConfig()), "right")
+
+    def joint_limits(self):
+        return self.lo, self.hi
+
+    def hand_clearance(self, q):
+        return self.hc(q)[0]
+
+
+def main() -> None:
+    cfg = PolicyConfig()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--x", type=float, nargs="+")
+    ap.add_argument("--y", type=float, nargs="+")
+    ap.add_argument("--z", type=float, nargs="+")
+    a = ap.parse_args()
+    if a.x or a.y or a.z:
+        points = [(x, y, z) for x in (a.x or [cfg.poses.lift_xy[0]]) for y in (a.y or [cfg.poses.lift_xy[1]])
+                  for z in (a.z or [cfg.poses.lift_height])]
+    else:
+        lx, ly = cfg.poses.lift_xy
+        points = [(lx, ly, z) for z in (0.05, 0.10, 0.12, 0.15, 0.20, 0.40)] + [tuple(cfg.poses.transport)]
+    ik = _ArmIK("right", RobotConfig(), ControlConfig())
+    arm = _ArmModel()
+    q_all = np.zeros(13)
+    q_all[1:7] = named_poses()["init_rtm"]["left"]
+    strokes = ((tuple(cfg.swing.theta0), 1.0), ((0.0, 0.0, cfg.spin.theta5), 1.0), ((0.0, 0.0, cfg.spin.theta5), -1.0))
+    out = {}
+    for x, y, z in points:
+        reached, worst = 0, math.inf
+        for yaw in range(0, 180, 20):
+            best = None
+            for yy in (yaw, yaw + 180):
+                rot = _quat_to_rot(TOOL_DOWN) * Rotation.from_euler("z", yy, degrees=True)
+                q_all[7:13] = named_poses()["init_rtm"]["right"]
+                ik.set_state(q_all)
+                ik.solve(np.array([x, y, -0.15]), rot, 300)  # start in the bin, lift from there
+                q, ep, er = ik.solve(np.array([x, y, z]), rot, 300)
+                if ep > 2e-3 or er > 2e-2:
+                    continue
+                c = arm.hand_clearance(q)
+                for theta, sign in strokes:
+                    t, _ = wrist_targets(arm, q, theta, sign)
+                    c = min(c, _stroke_clearance(arm.hand_clearance, q, t))
+                best = c if best is None else max(best, c)
+            if best is not None:
+                reached += 1
+                worst = min(worst, best)
+        worst_mm = round(worst * 1000, 1) if reached else None
+        print(f"TCP ({x:.2f}, {y:.2f}, {z:.2f}): {reached}/9 yaws reached, worst hand clearance {worst_mm} mm")
+        out[f"{x:.2f},{y:.2f},{z:.2f}"] = [reached, worst_mm]
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
