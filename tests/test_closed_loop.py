@@ -429,3 +429,16 @@ def test_registry_has_the_four_methods_and_accepts_a_user_method():
     assert m.ranker.name == "reverse" and "Ours-R" in available_methods()
     with pytest.raises(KeyError):
         make_method("nope")
+
+
+def test_the_policy_lifts_to_the_simulated_cells_lift_point():
+    """The policy's default poses are the simulated cell's (the policy layer cannot import the simulation, so the
+    numbers are written twice): the lift the demo makes and the policy's lift must be the same point."""
+    from harnesspick.sim.layout import CellLayout
+
+    lay = CellLayout()
+    assert tuple(lay.lift_point) == (*CFG.poses.lift_xy, CFG.poses.lift_height)
+    assert tuple(lay.main_bin.center) == CFG.poses.main_bin_center
+    assert tuple(lay.main_bin.inner_size) == CFG.poses.main_bin_size
+    assert tuple(lay.goal_bin.center) == CFG.poses.goal_bin_center
+    assert tuple(lay.goal_bin.inner_size) == CFG.poses.goal_bin_size

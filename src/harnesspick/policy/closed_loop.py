@@ -166,7 +166,7 @@ class _Attempt:
     def grasp_first(self, candidates: Sequence[Any]) -> bool:
         """Grasp the first candidate that can be reached and closed on; False if none."""
         d, p = self.dev, self.cfg.poses
-        safe = p.main_bin_center[2] + p.main_bin_size[2] + p.safe_clearance
+        safe = p.safe_height
         for i, g in enumerate(list(candidates)[: self.cfg.loop.max_grasp_candidates]):
             pose = g.pose if hasattr(g, "pose") else g
             if pose is None:
@@ -239,7 +239,7 @@ class ClosedLoop:
             f_stop = self.tuner.f_stop
             if not relift:
                 lg = a.record(lift_monitored(d.main, d.ft, p.lift_height, f_stop, th.f_max, lc.lift_speed,
-                                             via_height=self._safe_height(), then=lift_pos))
+                                             via_height=p.safe_height, then=lift_pos))
             else:
                 lg = a.record(monitored_move(d.main, d.ft, lift_pos, f_stop, th.f_max, lc.relift_speed, name="lift"))
             lift_stopped = bool(lg.params.get("stopped"))
@@ -299,10 +299,6 @@ class ClosedLoop:
         """Alias of :meth:`run` (the name the method registry calls)."""
         return self.run(dev, candidates, observer)
 
-    def _safe_height(self) -> float:
-        p = self.cfg.poses
-        return p.main_bin_center[2] + p.main_bin_size[2] + p.safe_clearance
-
     def _flat(self, lg: PrimitiveLog):
         t = np.array([s.t for s in lg.forces])
         fz = np.array([s.fz for s in lg.forces])
@@ -359,7 +355,7 @@ class OpenLoop:
         try:
             if not a.grasp_first(candidates):
                 raise _End("grasp_failed", "no grasp candidate could be reached and closed on")
-            safe = p.main_bin_center[2] + p.main_bin_size[2] + p.safe_clearance
+            safe = p.safe_height
             # A helix rises while it circles: start it that much lower, so it ends at the lift height (the arm
             # holds the tool down no higher, see CellPoses.lift_height).
             z = p.lift_height - (helix_height(act, c.circle.rise) if act else 0.0)

@@ -150,6 +150,11 @@ class CellPoses(_Model):
     )
     put_back_height: float = Field(0.05, description="TCP z where a put-back releases over the main bin")
 
+    @property
+    def safe_height(self) -> float:
+        """TCP z ``safe_clearance`` above the main bin rim: grasps approach from here, lifts pass through it."""
+        return self.main_bin_center[2] + self.main_bin_size[2] + self.safe_clearance
+
 
 class LoopConfig(_Model):
     """Algorithm 1's structure, budgets and the readings of its ambiguous points (see docs/closed-loop.md)."""

@@ -29,11 +29,6 @@ def _roll(q: np.ndarray, angle: float) -> np.ndarray:
     return np.roll(r.as_quat(), 1)
 
 
-def _roll_pi(q: np.ndarray) -> np.ndarray:
-    """Quaternion (w, x, y, z) rotated by pi about its own z (approach) axis: the same parallel-jaw grasp."""
-    return _roll(q, np.pi)
-
-
 def _unreachable(res) -> bool:
     return not res.completed and not res.stopped_by_monitor and ("IK" in res.reason or "self-collision" in res.reason)
 

@@ -425,6 +425,7 @@ class _JointMover:
         duration: float | None,
         reason: str,
         extra: Sequence[tuple[float, float, float]] = (),
+        checked: bool = False,
     ) -> MotionResult:
         s, msg = _speed(speed_scale)
         g, c = self.group, self.ctrl
@@ -439,7 +440,7 @@ class _JointMover:
                 prof = _Profile(prof.V / k, prof.A / (k * k), prof.tau)
             elif duration < prof.T - 1e-9:
                 msg = _join(msg, f"duration {duration:.3f} s too short for the limits, took {prof.T:.3f} s")
-        refused = self._check_path(waypoints)
+        refused = "" if checked else self._check_path(waypoints)
         if refused:
             return MotionResult(False, False, 0.0, _join(reason, msg, refused), g.q())
         self.last_plan = (g.sim.time, path, prof)
@@ -506,18 +507,16 @@ def _self_collision_limit(model: mujoco.MjModel, side: ArmSide, clearance: float
     """mink collision avoidance between the hand and its arm/body (``sim.self_collision`` pairs).
 
     The robot's geoms never collide with each other (bits 4 / 3), which mink's pair filter also reads, so the
-    limit is built on a copy of the model whose geoms pass that filter; the copy only serves the distances.
+    limit is built on a copy of the model whose geoms pass that filter (same geometry, so the same distances).
     """
     probe = copy.copy(model)
     probe.geom_contype[:] = 1
     probe.geom_conaffinity[:] = 1
     hands, obstacles = hand_geoms(probe, side), obstacle_geoms(probe, side)
-    limit = mink.CollisionAvoidanceLimit(
+    return mink.CollisionAvoidanceLimit(
         probe, [(hands, obstacles)], minimum_distance_from_collisions=clearance,
         collision_detection_distance=clearance + 0.03,
     )
-    limit.model = model  # distances are identical on the original; keep its (IK) data consistent
-    return limit
 
 
 class _ArmIK:
@@ -711,6 +710,7 @@ class SimArm(_JointMover):
 
         c = self.ctrl
         tic = time.perf_counter()
+        checked = False
         start = self.tool_pose()
         p0, p1 = np.asarray(start.position, float), np.asarray(target.position, float)
         r0, r1 = _quat_to_rot(start.quaternion), _quat_to_rot(target.quaternion)
@@ -733,6 +733,8 @@ class SimArm(_JointMover):
                 line, lep, ler = self._line_waypoints(q_now, p0, p1, r0, r1, dist, angle)
                 if lep <= c.ik_fail_pos and ler <= c.ik_fail_rot:
                     waypoints, ep, er, linear = line, lep, ler, True
+            else:
+                checked = ok  # the joint line was checked just now
         self.last_ik_time = time.perf_counter() - tic
         if ep > c.ik_fail_pos or er > c.ik_fail_rot:
             return MotionResult(
@@ -745,7 +747,7 @@ class SimArm(_JointMover):
         wp = np.array(waypoints)
         wp[-1], reason = self.group.clamp(wp[-1])
         extra = [(dist, c.tool_speed, c.tool_acc), (angle, c.tool_ang_speed, 4 * c.tool_ang_speed)] if linear else []
-        return self._move_path(wp, speed_scale, monitor, None, reason, extra)
+        return self._move_path(wp, speed_scale, monitor, None, reason, extra, checked=checked)
 
 
 class SimGripper:

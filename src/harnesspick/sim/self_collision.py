@@ -75,16 +75,11 @@ class HandClearance:
         Returns (distance, pair, index of the sample) over the straight joint segments between the rows.
         """
         wp = np.asarray(waypoints, float)
-        best = (np.inf, "", 0)
-        k = 0
-        for a, b in zip(wp[:-1], wp[1:], strict=True):
-            n = max(1, int(np.ceil(np.abs(b - a).max() / max_step)))
-            for s in np.linspace(0.0, 1.0, n + 1)[1:]:
-                dist, pair = self(a + s * (b - a))
-                if dist < best[0]:
-                    best = (dist, pair, k)
-                k += 1
-        if len(wp) == 1:
-            dist, pair = self(wp[0])
-            best = (dist, pair, 0)
-        return best
+        samples = [wp[0]] if len(wp) == 1 else [
+            a + s * (b - a)
+            for a, b in zip(wp[:-1], wp[1:], strict=True)
+            for s in np.linspace(0.0, 1.0, max(1, int(np.ceil(np.abs(b - a).max() / max_step))) + 1)[1:]
+        ]
+        dists = [self(q) for q in samples]
+        k = int(np.argmin([d for d, _ in dists]))
+        return dists[k][0], dists[k][1], k
