@@ -49,6 +49,8 @@ def main() -> None:
     ap.add_argument("--x", type=float, nargs="+")
     ap.add_argument("--y", type=float, nargs="+")
     ap.add_argument("--z", type=float, nargs="+")
+    ap.add_argument("--tilt", type=float, nargs="+", default=[0.0],
+                    help="tool tilt (deg) about the base y axis, positive = tool tip away from the robot (+x)")
     a = ap.parse_args()
     if a.x or a.y or a.z:
         points = [(x, y, z) for x in (a.x or [cfg.poses.lift_xy[0]]) for y in (a.y or [cfg.poses.lift_xy[1]])
@@ -62,15 +64,16 @@ def main() -> None:
     q_all[1:7] = named_poses()["init_rtm"]["left"]
     strokes = ((tuple(cfg.swing.theta0), 1.0), ((0.0, 0.0, cfg.spin.theta5), 1.0), ((0.0, 0.0, cfg.spin.theta5), -1.0))
     out = {}
-    for x, y, z in points:
+    for (x, y, z), tilt in ((pt, t) for pt in points for t in a.tilt):
         reached, worst = 0, math.inf
         for yaw in range(0, 180, 20):
             best = None
             for yy in (yaw, yaw + 180):
-                rot = _quat_to_rot(TOOL_DOWN) * Rotation.from_euler("z", yy, degrees=True)
+                down = _quat_to_rot(TOOL_DOWN) * Rotation.from_euler("z", yy, degrees=True)
+                rot = Rotation.from_euler("y", -tilt, degrees=True) * down
                 q_all[7:13] = named_poses()["init_rtm"]["right"]
                 ik.set_state(q_all)
-                ik.solve(np.array([x, y, -0.15]), rot, 300)  # start in the bin, lift from there
+                ik.solve(np.array([x, y, -0.15]), down, 300)  # start in the bin, tool down, lift from there
                 q, ep, er = ik.solve(np.array([x, y, z]), rot, 300)
                 if ep > 2e-3 or er > 2e-2:
                     continue
@@ -83,8 +86,9 @@ def main() -> None:
                 reached += 1
                 worst = min(worst, best)
         worst_mm = round(worst * 1000, 1) if reached else None
-        print(f"TCP ({x:.2f}, {y:.2f}, {z:.2f}): {reached}/9 yaws reached, worst hand clearance {worst_mm} mm")
-        out[f"{x:.2f},{y:.2f},{z:.2f}"] = [reached, worst_mm]
+        print(f"TCP ({x:.2f}, {y:.2f}, {z:.2f}) tilt {tilt:g} deg: {reached}/9 yaws reached, worst hand clearance"
+              f" {worst_mm} mm", flush=True)
+        out[f"{x:.2f},{y:.2f},{z:.2f},{tilt:g}"] = [reached, worst_mm]
     print(json.dumps(out))
 
 

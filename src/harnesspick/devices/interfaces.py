@@ -29,11 +29,17 @@ class Pose:
 
 @dataclass(frozen=True)
 class WrenchSample:
-    """One force/torque sample: time (s), force (N) and torque (N m) in the sensor frame."""
+    """One force/torque sample: time (s), force (N) and torque (N m) in the sensor frame.
+
+    ``rotation`` (optional): the sensor frame's orientation in the base frame when the sample was taken (3x3), for
+    gravity compensation of a tilted hand. The simulation stamps it; a real backend can stamp it with the forward
+    kinematics of the joint state read with the sample, or leave it None.
+    """
 
     t: float
     force: np.ndarray
     torque: np.ndarray
+    rotation: np.ndarray | None = None
 
     @property
     def fz(self) -> float:

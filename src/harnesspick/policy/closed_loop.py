@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from harnesspick.devices.gravity import GravityCompensatedSensor
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose, WrenchSample
 from harnesspick.policy.config import PolicyConfig
 from harnesspick.policy.tuning import OnlineTuner
@@ -62,9 +63,12 @@ class Devices:
 
     @classmethod
     def of_cell(cls, cell: Any) -> Devices:
-        """The device views of a :class:`harnesspick.sim.cell.SimCell` (no ground truth)."""
+        """The device views of a :class:`harnesspick.sim.cell.SimCell` (no ground truth). The wrist sensor is
+        gravity-compensated with the hand's mass and centre of mass (``devices.gravity``), so Fz stays the vertical
+        load while the lift tilts the hand."""
         r = cell.robot
-        return cls(r.right, r.right_gripper, cell.ft, r.left, r.left_gripper)
+        ft = GravityCompensatedSensor(cell.ft, r.right, cell.ft.hand_load())
+        return cls(r.right, r.right_gripper, ft, r.left, r.left_gripper)
 
 
 @dataclass

@@ -32,6 +32,7 @@ import mujoco
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from harnesspick.devices.gravity import HandLoad
 from harnesspick.devices.interfaces import WrenchSample
 from harnesspick.sim.engine import Simulation
 from harnesspick.sim.robot_model import FT_FORCE_SENSOR, FT_TORQUE_SENSOR
@@ -89,6 +90,8 @@ class SimForceTorqueSensor:
         self._raw: deque[np.ndarray] = deque(maxlen=n)  # noisy, un-tared
         self._out: deque[WrenchSample] = deque(maxlen=n)  # tared, as reported
         self.bias = np.zeros(6)
+        self._site = int(m.sensor_objid[fs.id])
+        self._waist = m.body("WAIST").id if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "WAIST") >= 0 else 0
         sim.add_hook(1.0 / rate, self._sample)
 
     def true_wrench(self) -> np.ndarray:
@@ -108,7 +111,23 @@ class SimForceTorqueSensor:
         self._t.append(t)
         self._raw.append(raw)
         w = raw - self.bias
-        self._out.append(WrenchSample(t, w[:3].copy(), w[3:].copy()))
+        self._out.append(WrenchSample(t, w[:3].copy(), w[3:].copy(), rotation=self.rotation()))
+
+    def hand_load(self) -> HandLoad:
+        """Mass and centre of mass (sensor frame) of everything below the sensor, from the model (what
+        :func:`harnesspick.devices.gravity.identify_hand_load` estimates on a real cell)."""
+        m, d = self.sim.model, self.sim.data
+        body = int(m.site_bodyid[self._site])
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        r = d.site_xmat[self._site].reshape(3, 3)
+        com = r.T @ (d.subtree_com[body] - d.site_xpos[self._site])
+        return HandLoad(float(m.body_subtreemass[body]), tuple(float(x) for x in com))
+
+    def rotation(self) -> np.ndarray:
+        """The sensor frame's orientation in the robot base frame (WAIST) now."""
+        d = self.sim.data
+        return d.xmat[self._waist].reshape(3, 3).T @ d.site_xmat[self._site].reshape(3, 3)
 
     def tare(self) -> None:
         """Zero the sensor: offset = mean of the last ``tare_window`` s of samples (or one sample now)."""

@@ -1,0 +1,120 @@
+"""Gravity compensation of the wrist sensor: the algebra on synthetic readings, and the simulated hand tilted."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from harnesspick.devices.gravity import GRAVITY, GravityCompensatedSensor, HandLoad, compensate, identify_hand_load
+from harnesspick.devices.interfaces import Pose, WrenchSample
+from harnesspick.policy.closed_loop import Devices
+from harnesspick.primitives.regrasp import TOOL_DOWN
+from harnesspick.sim.cell import SimCell
+
+DOWN = Rotation.from_quat(np.roll(TOOL_DOWN, -1)).as_matrix()
+
+
+def _tilted(deg: float, axis: str = "y", down: np.ndarray = DOWN) -> np.ndarray:
+    return Rotation.from_euler(axis, -deg, degrees=True).as_matrix() @ down
+
+
+def _reading(hand: HandLoad, r: np.ndarray, r0: np.ndarray, payload_world: np.ndarray) -> WrenchSample:
+    """What a tared sensor reads: the hand's weight change since tare plus a payload force (world) at the TCP."""
+    df, dm = hand.wrench_change(r, r0)
+    return WrenchSample(0.0, df + r.T @ payload_world, dm, rotation=r)
+
+
+def test_compensated_reading_is_the_vertical_load_at_any_tilt():
+    hand = HandLoad(0.44, (0.002, -0.001, 0.06))
+    load = np.array([0.0, 0.0, -0.98])  # a 0.1 kg harness hanging below the TCP
+    for deg in (0, 20, 50, 70):
+        raw = _reading(hand, _tilted(deg), DOWN, load)
+        out = compensate(raw, hand, DOWN, _tilted(deg))
+        assert out.fz == pytest.approx(0.98, abs=1e-9)
+        assert np.allclose(out.force[:2], 0.0, atol=1e-9)
+    # without compensation a 50 deg tilt shifts the reading by the hand's weight: m g (1 - cos 50) along z
+    raw = _reading(hand, _tilted(50), DOWN, np.zeros(3))
+    assert raw.fz == pytest.approx(-0.44 * 9.81 * (1 - math.cos(math.radians(50))), rel=1e-6)
+
+
+def test_identify_hand_load_recovers_mass_and_com_from_noisy_readings():
+    true = HandLoad(0.44, (0.004, -0.002, 0.055))
+    rng = np.random.default_rng(0)
+    rots = [_tilted(a, ax) for a, ax in ((30, "y"), (-30, "y"), (30, "x"), (-30, "x"), (45, "y"), (45, "x"))]
+    fs, ts = [], []
+    for r in rots:
+        df, dm = true.wrench_change(r, DOWN)
+        fs.append(df + 0.05 * rng.standard_normal(3))
+        ts.append(dm + 0.002 * rng.standard_normal(3))
+    est = identify_hand_load(rots, fs, ts, DOWN)
+    assert est.mass == pytest.approx(0.44, rel=0.03)
+    assert np.allclose(est.com, true.com, atol=0.005)
+
+
+def test_identify_refuses_orientations_that_show_no_weight():
+    with pytest.raises(ValueError, match="do not differ"):
+        identify_hand_load([DOWN, DOWN], [np.zeros(3)] * 2, [np.zeros(3)] * 2, DOWN)
+    with pytest.raises(ValueError, match="mass"):
+        HandLoad(float("nan"))
+
+
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory):
+    c = SimCell.create("medium", n=1, seed=0, cache_dir=tmp_path_factory.mktemp("grav_bins"))
+    yield c
+    c.close()
+
+
+HOME_DOWN = np.diag([-1.0, 1.0, -1.0])  # the simulated arm's home orientation: tool down, jaws along y
+
+
+def _move_and_hold(cell, r: np.ndarray, p=(0.40, -0.25, 0.10)) -> None:
+    q = np.roll(Rotation.from_matrix(r).as_quat(), 1)
+    res = cell.robot.right.move_tool(Pose(np.array(p), q), speed_scale=0.5, linear=True)
+    assert res.completed, res.reason
+    cell.robot.hold(1.5)
+
+
+def test_tilted_empty_hand_reads_zero_once_compensated_and_its_load_is_identified(cell):
+    cell.reset()
+    ft = Devices.of_cell(cell).ft
+    assert isinstance(ft, GravityCompensatedSensor)
+    model_load = cell.ft.hand_load()
+    assert model_load.mass == pytest.approx(0.44, abs=1e-6)  # hand body 0.40 kg + two 0.02 kg fingers
+    _move_and_hold(cell, HOME_DOWN)
+    ft.tare()
+    t0 = cell.sim.time
+    readings = []
+    for deg, ax in ((50, "y"), (30, "x"), (-30, "x"), (-20, "y")):
+        _move_and_hold(cell, _tilted(deg, ax, HOME_DOWN))
+        t = cell.sim.time
+        raw = cell.ft.mean_since(t - 0.5)
+        comp = ft.mean_since(t - 0.5)
+        readings.append((cell.ft.rotation(), raw.force, raw.torque))
+        if (deg, ax) == (50, "y"):  # physics: the hand's weight shifts the raw Fz by m g (1 - cos 50) = 1.5 N
+            assert raw.fz == pytest.approx(-0.44 * 9.81 * (1 - math.cos(math.radians(50))), abs=0.15)
+        assert np.linalg.norm(comp.force) < 0.15, (deg, ax, comp.force)
+    assert t0 < cell.sim.time
+    est = identify_hand_load(*zip(*readings, strict=True), ft.r_tare)
+    assert est.mass == pytest.approx(model_load.mass, rel=0.05)
+    assert np.allclose(est.com, model_load.com, atol=0.01)
+
+
+def test_a_weight_hung_on_the_tilted_hand_reads_its_weight_as_fz(cell):
+    cell.reset()
+    ft = Devices.of_cell(cell).ft
+    _move_and_hold(cell, HOME_DOWN)
+    ft.tare()
+    hand = cell.sim.model.body("RHAND").id
+    cell.sim.data.xfrc_applied[hand, :3] = 0.2 * GRAVITY  # 0.2 kg hung at the hand body's origin
+    try:
+        _move_and_hold(cell, _tilted(50, "y", HOME_DOWN))
+        fz = np.mean([s.fz for s in ft.read_since(cell.sim.time - 0.5)])
+        raw = np.mean([s.fz for s in cell.ft.read_since(cell.sim.time - 0.5)])
+    finally:
+        cell.sim.data.xfrc_applied[hand, :3] = 0.0
+    assert fz == pytest.approx(0.2 * 9.81, abs=0.1)
+    assert abs(raw - 0.2 * 9.81) > 0.5  # the uncompensated sensor z axis would be off by over half a newton
