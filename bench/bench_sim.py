@@ -32,11 +32,11 @@ def manipulate(cell: SimCell) -> dict:
     # The top-most cable link, grasped through the real gripper (ground-truth target: this is a speed
     # measurement; FGE's own grasps are benchmarked in bench_fge.py).
     _, body = topmost_trunk_link(cell)
-    arm, ft = cell.robot.right, cell.ft
+    arm, ft = cell.robot.right, cell.wrist_ft
     grasp(arm, cell.robot.right_gripper, ft, grasp_pose_on_link(cell, body), safe_height(cell))
     held = cell.held("right")
     t_sim, t_wall = cell.sim.time, time.perf_counter()
-    lift(arm, ft, cell.cfg.layout.lift_point, f_stop=1e9)
+    lift(arm, ft, cell.cfg.layout.lift_point, f_stop=1e9, tilt=cell.cfg.layout.lift_tilt)
     t_lift_sim, t_lift_wall = cell.sim.time - t_sim, time.perf_counter() - t_wall
     q0 = arm.joint_positions()
     amp = np.zeros(6)

@@ -438,6 +438,7 @@ def test_the_policy_lifts_to_the_simulated_cells_lift_point():
 
     lay = CellLayout()
     assert tuple(lay.lift_point) == (*CFG.poses.lift_xy, CFG.poses.lift_height)
+    assert lay.lift_tilt == CFG.poses.lift_tilt
     assert tuple(lay.main_bin.center) == CFG.poses.main_bin_center
     assert tuple(lay.main_bin.inner_size) == CFG.poses.main_bin_size
     assert tuple(lay.goal_bin.center) == CFG.poses.goal_bin_center

@@ -118,3 +118,12 @@ def test_a_weight_hung_on_the_tilted_hand_reads_its_weight_as_fz(cell):
         cell.sim.data.xfrc_applied[hand, :3] = 0.0
     assert fz == pytest.approx(0.2 * 9.81, abs=0.1)
     assert abs(raw - 0.2 * 9.81) > 0.5  # the uncompensated sensor z axis would be off by over half a newton
+
+
+def test_the_newest_sample_reads_zero_right_after_a_tare(cell):
+    """A monitor started right after a tare reads the newest sample before the next one arrives: it must be re-zeroed
+    too (a stale un-tared sample carried the hand's 4.3 N weight and tripped F_stop = 3 N at once)."""
+    cell.reset()
+    cell.robot.hold(1.03)  # between two 20 Hz samples
+    cell.ft.tare()
+    assert np.linalg.norm(cell.ft.latest().force) < 0.6  # noise only (std about 0.13 N per axis)

@@ -11,8 +11,8 @@ import pytest
 from harnesspick.devices.interfaces import Pose
 from harnesspick.experiments.attempt import read_records, run_attempts
 from harnesspick.policy.config import CellPoses
-from harnesspick.primitives.pick import grasp
-from harnesspick.primitives.regrasp import TOOL_DOWN, regrasp, tool_frame
+from harnesspick.primitives.pick import grasp, lift
+from harnesspick.primitives.regrasp import regrasp, tool_frame
 from harnesspick.primitives.swing import WRIST, swing
 from harnesspick.primitives.transport import lift_monitored
 from harnesspick.sim.cell import SimCell
@@ -25,6 +25,7 @@ def cache(tmp_path_factory):
 
 
 LIFT = (*CellPoses().lift_xy, CellPoses().lift_height)
+TILT = CellPoses().lift_tilt
 TOOL_DOWN_Y = tool_frame((0, 0, -1), (0, 1, 0))
 
 
@@ -37,10 +38,11 @@ def test_lift_stops_within_a_period_when_a_weight_is_hung_on_the_gripper(cache):
     cell = SimCell.create("medium", n=1, seed=0, cache_dir=cache)
     arm, sim = cell.robot.right, cell.sim
     hand = sim.model.body("RHAND").id
-    # below the rim, the hand body (11 cm along the jaw axis, here x) must stay clear of the far wall at x 0.45
-    assert arm.move_tool(Pose(np.array([LIFT[0] - 0.02, LIFT[1], LIFT[2] - 0.15]), TOOL_DOWN_Y)).completed
+    # start above the bin rim, tool down; the lift goes to the (tilted) lift pose
+    assert arm.move_tool(Pose(np.array([LIFT[0] - 0.02, LIFT[1], 0.02]), TOOL_DOWN_Y)).completed
     cell.robot.hold(1.2)
-    cell.ft.tare()
+    ft = cell.wrist_ft
+    ft.tare()
     t_hang = sim.time + 0.6
 
     def hang() -> None:  # a 0.5 kg weight (4.9 N) hung on the hand 0.6 s into the lift
@@ -48,7 +50,8 @@ def test_lift_stops_within_a_period_when_a_weight_is_hung_on_the_gripper(cache):
 
     sim.add_hook(0.002, hang)
     z0 = arm.tool_pose().position[2]
-    log = lift_monitored(arm, cell.ft, LIFT[2], f_stop=3.0, f_max=25.0, speed_scale=0.25)
+    log = lift_monitored(arm, ft, LIFT[2], f_stop=3.0, f_max=25.0, speed_scale=0.25, via_height=0.05, then=LIFT,
+                         tilt=TILT)
     assert log.params["stopped"] and log.motions[-1].stopped_by_monitor, log.message
     first = next(s for s in log.forces if s.fz > 3.0)
     assert first.t - t_hang < 0.2  # the sensor sees the weight within a few samples
@@ -62,12 +65,13 @@ def test_lift_stops_within_a_period_when_a_weight_is_hung_on_the_gripper(cache):
 def test_swing_reaches_its_angles_within_the_speed_limits_and_logs_clamps(cache):
     cell = SimCell.create("medium", n=1, seed=0, cache_dir=cache)
     arm = cell.robot.right
-    res = arm.move_tool(arm.tool_pose().__class__(np.array(LIFT), TOOL_DOWN), linear=False)
-    assert res.completed, res.reason
+    assert arm.move_tool(Pose(np.array([LIFT[0] - 0.02, LIFT[1], 0.02]), TOOL_DOWN_Y)).completed
+    res = lift(arm, cell.wrist_ft, LIFT, f_stop=1e9, tilt=TILT)
+    assert res.ok, res.message
     speeds: list[np.ndarray] = []
     cell.sim.add_hook(0.01, lambda: speeds.append(np.abs(arm.joint_velocities())))
     omega = math.pi / 2
-    log = swing(arm, cell.ft, (math.pi / 4, math.pi / 3, math.pi / 3), omega, 2)
+    log = swing(arm, cell.wrist_ft, (math.pi / 4, math.pi / 3, math.pi / 3), omega, 2)
     assert log.ok, log.message
     assert len(log.motions) == 4 and all(m.completed for m in log.motions)
     for m, tgt in zip(log.motions, log.params["targets_j345"], strict=True):
@@ -81,7 +85,7 @@ def test_swing_reaches_its_angles_within_the_speed_limits_and_logs_clamps(cache)
     assert np.all(peak <= arm.velocity_limits() * 1.02)
     # at this pose +theta3/+theta4 would pass the limits: the directions are flipped and that is logged
     assert any("flipped" in c for c in log.params["clamps"])
-    fast = swing(arm, cell.ft, (0.0, 0.0, math.pi / 3), 50.0, 1)
+    fast = swing(arm, cell.wrist_ft, (0.0, 0.0, math.pi / 3), 50.0, 1)
     assert any("omega" in c and "clamped" in c for c in fast.params["clamps"])
     assert max(fast.params["omega_achieved"]) <= arm.velocity_limits()[5]
     cell.close()
@@ -90,12 +94,12 @@ def test_swing_reaches_its_angles_within_the_speed_limits_and_logs_clamps(cache)
 def test_regrasp_moves_the_grasp_toward_the_middle_of_the_harness(cache):
     cell = SimCell.create("medium", n=1, seed=0, cache_dir=cache)
     trunk = _trunk(cell)
-    g = grasp(cell.robot.right, cell.robot.right_gripper, cell.ft, grasp_pose_on_link(cell, trunk[2]),
-              safe_height(cell))
+    ft = cell.wrist_ft
+    g = grasp(cell.robot.right, cell.robot.right_gripper, ft, grasp_pose_on_link(cell, trunk[2]), safe_height(cell))
     assert g.ok and cell.held("right") == [0]
-    lift = lift_monitored(cell.robot.right, cell.ft, LIFT[2], None, 25.0, via_height=safe_height(cell),
-                          then=LIFT)
-    assert lift.ok, lift.message
+    up = lift_monitored(cell.robot.right, ft, LIFT[2], None, 25.0, via_height=safe_height(cell), then=LIFT,
+                        tilt=TILT)
+    assert up.ok, up.message
 
     def index_held() -> int:
         # the grasp constraint's link, or (after a slip onto contact friction) the trunk link nearest the TCP
@@ -108,7 +112,7 @@ def test_regrasp_moves_the_grasp_toward_the_middle_of_the_harness(cache):
 
     before = index_held()
     mid = (len(trunk) - 1) / 2
-    log = regrasp(cell.robot.right, cell.robot.right_gripper, cell.robot.left, cell.robot.left_gripper, cell.ft)
+    log = regrasp(cell.robot.right, cell.robot.right_gripper, cell.robot.left, cell.robot.left_gripper, ft)
     assert log.ok, log.params["steps"]
     after = index_held()
     assert abs(after - mid) < abs(before - mid) - 2, (before, after)
@@ -138,13 +142,7 @@ def test_one_attempt_per_method_end_to_end(cache, tmp_path, method):
         assert any(p["name"] == "circle" for p in r["primitives"]) or r["outcome"] == "grasp_failed"
 
 
-@pytest.mark.parametrize("seed", [
-    0,
-    pytest.param(1, marks=pytest.mark.xfail(strict=True, reason=(
-        "known limit (docs/closed-loop.md): grasped near its end, the harness is lifted only 0.30 m above the bin"
-        " floor (the arm holds the tool down no higher without folding its hand into its elbow); its tail stays on"
-        " the main bin's wall during transport and it lands between the bins"))),
-])
+@pytest.mark.parametrize("seed", [0, 1])
 def test_the_closed_loop_delivers_a_lone_harness_to_the_goal_bin(cache, tmp_path, seed):
     # Nothing to entangle with: the system must grasp it, carry it and release it inside the goal bin.
     recs = run_attempts("Ours-G", 1, tmp_path / f"lone{seed}.jsonl", n_objects=1, seed=seed, cache_dir=cache)

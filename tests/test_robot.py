@@ -376,12 +376,12 @@ def test_grasp_constraint_centres_the_cable_and_replaces_the_pad_contacts_until_
 def test_roll_pi_turns_a_tool_pose_about_its_own_approach_axis():
     from scipy.spatial.transform import Rotation
 
-    from harnesspick.primitives.transport import _roll
+    from harnesspick.primitives.orientation import roll_about_tool
 
     for k in range(5):
         r = Rotation.random(random_state=k)
         q = np.roll(r.as_quat(), 1)
-        f = Rotation.from_quat(np.roll(_roll(q, np.pi), -1)).as_matrix()
+        f = Rotation.from_quat(np.roll(roll_about_tool(q, np.pi), -1)).as_matrix()
         m = r.as_matrix()
         assert np.allclose(f[:, 2], m[:, 2]) and np.allclose(f[:, 0], -m[:, 0]) and np.allclose(f[:, 1], -m[:, 1])
 

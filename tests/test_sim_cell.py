@@ -22,22 +22,19 @@ def test_wrist_sensor_reads_the_weight_of_a_held_harness(cache):
     ids = cell.truth.body_ids[0]
     trunk = [b for b in ids if cell.sim.model.body(b).name.startswith("h0_t")]
     mid = trunk[len(trunk) // 2]  # grasp in the middle so the harness hangs clear of the floor
-    log = grasp(cell.robot.right, cell.robot.right_gripper, cell.ft, grasp_pose_on_link(cell, mid), safe_height(cell))
+    log = grasp(cell.robot.right, cell.robot.right_gripper, cell.wrist_ft, grasp_pose_on_link(cell, mid),
+                safe_height(cell))
     assert log.ok, log.message
     assert cell.held("right") == [0]
-    lg = lift(cell.robot.right, cell.ft, cell.cfg.layout.lift_point, f_stop=1e9)
+    lg = lift(cell.robot.right, cell.wrist_ft, cell.cfg.layout.lift_point, f_stop=1e9,
+                      tilt=cell.cfg.layout.lift_tilt)
     assert lg.ok and lg.motions[-1].completed, lg.message
-    # 0.30 m above the main bin floor the 0.74 m harness still touches it (the tool-down height limit,
-    # docs/closed-loop.md): carry it over the goal bin, 0.50 m above that bin's floor, where it hangs free
-    from harnesspick.policy.config import CellPoses
-    from harnesspick.primitives.transport import transport
-
-    tr = transport(cell.robot.right, cell.ft, CellPoses().transport, None, 1e9)
-    assert tr.ok, tr.message
+    # 0.55 m above the main bin floor, grasped in the middle, the 0.74 m harness hangs free. The hand is tilted 55 deg
+    # there, so this is read through the gravity compensation (devices.gravity).
     from harnesspick.sim.engine import body_speeds
 
     m, d = cell.sim.model, cell.sim.data
-    for _ in range(120):  # wait until the hanging harness has stopped swinging ("when still"; transport sets it going)
+    for _ in range(120):  # wait until the hanging harness has stopped swinging ("when still"; the lift sets it going)
         cell.robot.hold(0.25)
         if body_speeds(m, d, ids).max() < 0.03:
             break
@@ -46,7 +43,7 @@ def test_wrist_sensor_reads_the_weight_of_a_held_harness(cache):
     assert not touching_world, "the harness must hang free for a weight measurement"
     t = cell.sim.time
     cell.robot.hold(0.5)
-    fz = np.mean([s.fz for s in cell.ft.read_since(t)])
+    fz = np.mean([s.fz for s in cell.wrist_ft.read_since(t)])
     weight = cell.truth.masses[0] * G
     assert fz == pytest.approx(weight, rel=0.05)
     cell.close()
@@ -67,10 +64,11 @@ def test_lifting_in_a_15_harness_bin_is_felt_and_drags_neighbours(cache):
         cell = SimCell(sb, CellConfig())
         target, body = topmost_trunk_link(cell)  # what a top-down grasp detector tends to pick
         pose = grasp_pose_on_link(cell, body)
-        log = grasp(cell.robot.right, cell.robot.right_gripper, cell.ft, pose, safe_height(cell))
+        log = grasp(cell.robot.right, cell.robot.right_gripper, cell.wrist_ft, pose, safe_height(cell))
         if log.ok and target in cell.held("right"):
             held += 1
-            lg = lift(cell.robot.right, cell.ft, cell.cfg.layout.lift_point, f_stop=1e9)
+            lg = lift(cell.robot.right, cell.wrist_ft, cell.cfg.layout.lift_point, f_stop=1e9,
+                      tilt=cell.cfg.layout.lift_tilt)
             above_free.append(max(s.fz for s in lg.forces) > 1.2 * cell.truth.masses[target] * G)
         cell.close()
     assert held >= 3, "the robot's grasp on the top-most link must hold in half the bins or more"

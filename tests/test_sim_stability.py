@@ -30,9 +30,10 @@ def test_forty_harness_bin_survives_a_fast_swing(tmp_path):
     b = cell.cfg.layout.main_bin
     floor_w = cell.cfg.layout.to_world(b.center)[2]
     _, body = topmost_trunk_link(cell)
-    assert grasp(cell.robot.right, cell.robot.right_gripper, cell.ft, grasp_pose_on_link(cell, body),
+    assert grasp(cell.robot.right, cell.robot.right_gripper, cell.wrist_ft, grasp_pose_on_link(cell, body),
                  safe_height(cell)).ok
-    assert lift(cell.robot.right, cell.ft, cell.cfg.layout.lift_point, f_stop=1e9).ok
+    assert lift(cell.robot.right, cell.wrist_ft, cell.cfg.layout.lift_point, f_stop=1e9,
+                      tilt=cell.cfg.layout.lift_tilt).ok
     arm = cell.robot.right
     q0 = arm.joint_positions()
     amp = np.zeros(6)

@@ -64,7 +64,8 @@ def pick_and_lift(cell, out_dir: str | Path, f_stop: float = 3.0,
     result = view_and_detect(cell, out / "grasps.png", max_candidates, hand)
     if not result.grasps:
         raise RuntimeError(f"FGE found no grasp: {result.message}")
-    arm, gripper, ft = cell.robot.right, cell.robot.right_gripper, cell.ft
+    arm, gripper = cell.robot.right, cell.robot.right_gripper
+    ft = cell.wrist_ft  # gravity-compensated: the lift tilts the hand
     coms0 = cell.truth.coms()
     chosen = None
     safe = floor_z + b.inner_size[2] + 0.10
@@ -82,7 +83,7 @@ def pick_and_lift(cell, out_dir: str | Path, f_stop: float = 3.0,
     if chosen is None:
         raise RuntimeError("no FGE grasp held anything: " + "; ".join(tried))
     g, glog = chosen
-    llog = lift(arm, ft, lay.lift_point, f_stop=f_stop)
+    llog = lift(arm, ft, lay.lift_point, f_stop=f_stop, tilt=lay.lift_tilt)
     cell.robot.hold(0.5)
     fz = np.array([s.fz for s in llog.forces]) if llog.forces else np.zeros(1)
     held = cell.held("right")

@@ -28,13 +28,13 @@ from typing import Any
 
 import numpy as np
 
-from harnesspick.devices.gravity import GravityCompensatedSensor
-from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose, WrenchSample
+from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, WrenchSample
 from harnesspick.policy.config import PolicyConfig
 from harnesspick.policy.tuning import OnlineTuner
 from harnesspick.primitives.circle import circle, helix_height
+from harnesspick.primitives.orientation import tilt_forward
 from harnesspick.primitives.pick import PrimitiveLog, grasp
-from harnesspick.primitives.regrasp import TOOL_DOWN, regrasp
+from harnesspick.primitives.regrasp import regrasp
 from harnesspick.primitives.spin import spin
 from harnesspick.primitives.swing import swing
 from harnesspick.primitives.transport import (
@@ -67,8 +67,7 @@ class Devices:
         gravity-compensated with the hand's mass and centre of mass (``devices.gravity``), so Fz stays the vertical
         load while the lift tilts the hand."""
         r = cell.robot
-        ft = GravityCompensatedSensor(cell.ft, r.right, cell.ft.hand_load())
-        return cls(r.right, r.right_gripper, ft, r.left, r.left_gripper)
+        return cls(r.right, r.right_gripper, cell.wrist_ft, r.left, r.left_gripper)
 
 
 @dataclass
@@ -243,9 +242,10 @@ class ClosedLoop:
             f_stop = self.tuner.f_stop
             if not relift:
                 lg = a.record(lift_monitored(d.main, d.ft, p.lift_height, f_stop, th.f_max, lc.lift_speed,
-                                             via_height=p.safe_height, then=lift_pos))
+                                             via_height=p.safe_height, then=lift_pos, tilt=p.lift_tilt))
             else:
-                lg = a.record(monitored_move(d.main, d.ft, lift_pos, f_stop, th.f_max, lc.relift_speed, name="lift"))
+                lg = a.record(monitored_move(d.main, d.ft, lift_pos, f_stop, th.f_max, lc.relift_speed, name="lift",
+                                             quaternion=self._lift_q(d)))
             lift_stopped = bool(lg.params.get("stopped"))
             if not lg.ok and not lift_stopped:
                 raise _End("motion_failed", f"lift failed: {lg.message}")
@@ -259,7 +259,7 @@ class ClosedLoop:
                 r.n_swing += 1
                 if lift_stopped:
                     a.record(monitored_move(d.main, d.ft, lift_pos, None, th.f_max, lc.relift_speed,
-                                            name="finish_lift"))
+                                            name="finish_lift", quaternion=self._lift_q(d)))
             elif want_regrasp and can_regrasp:
                 why = (f"Fz stayed flat ({flat.reason}, slope {flat.slope_n_per_s:.3f} N/s)" if flat and flat.flat
                        else f"N_transport {r.n_transport} > {lc.regrasp_after_transports}")
@@ -292,7 +292,8 @@ class ClosedLoop:
             why = (f"stopped ({tr.message})" if tr_stopped else f"F_z^t {fz_t:.3f} N >= F_fail {self.tuner.f_fail:.3f}")
             a.decide(f"transport {r.n_transport} failed: {why}")
             if r.n_transport >= lc.max_transports:
-                a.record(put_back(d.main, d.main_gripper, d.ft, lift_pos, p.put_back_height, th.f_max))
+                a.record(put_back(d.main, d.main_gripper, d.ft, (*p.lift_xy, p.safe_height), p.put_back_height,
+                                  th.f_max))
                 raise _End("gave_up", f"{r.n_transport} transports without success: put back")
             theta = np.minimum(np.abs(theta) + c.swing.delta_theta, theta_max) * np.sign(np.where(theta == 0, 1, theta))
             theta = np.where(np.array(c.swing.theta0) == 0, 0.0, theta)
@@ -302,6 +303,10 @@ class ClosedLoop:
     def attempt(self, dev: Devices, candidates: Sequence[Any], observer: Observer | None = None) -> AttemptResult:
         """Alias of :meth:`run` (the name the method registry calls)."""
         return self.run(dev, candidates, observer)
+
+    def _lift_q(self, d: Devices) -> np.ndarray:
+        """The lift pose's orientation: the current yaw, tilted forward by ``poses.lift_tilt``."""
+        return tilt_forward(d.main.tool_pose().quaternion, self.cfg.poses.lift_tilt)
 
     def _flat(self, lg: PrimitiveLog):
         t = np.array([s.t for s in lg.forces])
@@ -315,7 +320,7 @@ class ClosedLoop:
         c, d, r = self.cfg, a.dev, a.res
         rc = c.regrasp
         assert d.support is not None and d.support_gripper is not None
-        end = Pose(np.array([*c.poses.lift_xy, c.poses.lift_height]), TOOL_DOWN)
+        lift_pos = np.array([*c.poses.lift_xy, c.poses.lift_height])
         log = a.record(regrasp(d.main, d.main_gripper, d.support, d.support_gripper, d.ft, rc.handover,
                                support_below=rc.support_below, support_approach=rc.support_approach, pull=rc.pull,
                                main_backoff=rc.main_backoff, main_below=rc.main_below, speed=rc.speed,
@@ -331,8 +336,9 @@ class ClosedLoop:
                 d.main_gripper.open()
                 raise _End("regrasp_failed", f"regrasp failed and the main gripper holds nothing: {log.message}")
             # still holding (e.g. the support grasped nothing): go on from the lift pose
-            a.record(monitored_move(d.main, d.ft, end.position, None, c.thresholds.f_max, 0.5, name="to_lift_pose"))
-        # The sensor keeps its grasp-time zero: the regrasp ends tool-down, as the hand was when it was tared.
+            a.record(monitored_move(d.main, d.ft, lift_pos, None, c.thresholds.f_max, 0.5, name="to_lift_pose",
+                                    quaternion=self._lift_q(d)))
+        # The sensor keeps its grasp-time zero (and its orientation): the compensated Fz stays the vertical load.
 
 
 class OpenLoop:
@@ -361,10 +367,10 @@ class OpenLoop:
                 raise _End("grasp_failed", "no grasp candidate could be reached and closed on")
             safe = p.safe_height
             # A helix rises while it circles: start it that much lower, so it ends at the lift height (the arm
-            # holds the tool down no higher, see CellPoses.lift_height).
+            # reaches no higher, see CellPoses.lift_height).
             z = p.lift_height - (helix_height(act, c.circle.rise) if act else 0.0)
             a.record(lift_monitored(dev.main, dev.ft, z, None, th.f_max, lc.lift_speed,
-                                    via_height=min(safe, z), then=(*p.lift_xy, z)))
+                                    via_height=min(safe, z), then=(*p.lift_xy, z), tilt=p.lift_tilt))
             if act is not None and act > 0:
                 a.decide(f"circling action {act}")
                 a.record(circle(dev.main, dev.ft, act, scale_xy=c.circle.scale_xy, rise=c.circle.rise,

@@ -123,17 +123,23 @@ class CellPoses(_Model):
         " in 7 of 8 bins; 0.065 m -> 8 of 10, 2 unreachable, one bin without a grasp",
     )
     lift_height: float = Field(
-        0.10,
-        description="TCP z after the lift (Algorithm 1's 'Lift'), 0.30 m above the main bin floor: the highest the"
-        " simulated arm holds the tool down without its hand entering its own elbow (sim.self_collision; measured"
-        " with the robot's IK at (0.40, -0.25): every yaw reachable with >= 25 mm clearance through the swing and"
-        " spin at 0.10 m, 18 mm at 0.12 m; at the former 0.40 m the hand was 30-40 mm inside the elbow box). The"
-        " original lifted to z 0.600 in its own frame, about 0.55 m above its bin (original-code-facts sec. 3)",
+        0.35,
+        description="TCP z after the lift (Algorithm 1's 'Lift'), 0.55 m above the main bin floor like the original's"
+        " lift to z 0.600 (original-code-facts sec. 3). Reached with the tool tilted by lift_tilt: tool down, the"
+        " simulated arm's hand enters its own elbow above z 0.10-0.12 here (sim.self_collision). Measured with"
+        " `python bench/bench_posture.py --x 0.42 --y -0.15 --z 0.35 --tilt 55`: every yaw reachable, >= 31 mm hand"
+        " clearance through the swing and spin",
     )
     lift_xy: tuple[float, float] = Field(
-        (0.40, -0.25),
-        description="the lift ends here, above the bin's far half: further out the arm is less folded and reaches"
-        " higher (at x 0.35 the tool-down limit is about 0.08 m)",
+        (0.42, -0.15),
+        description="the lift ends here, above the main bin's far half (the original lifted to x 0.50 near the"
+        " middle of its bin): further out the arm is less folded and reaches higher",
+    )
+    lift_tilt: float = Field(
+        0.96, ge=0.0, lt=1.4,
+        description="tool tilt (rad, 55 deg) at the lift pose, tool tip away from the robot; Fz is then read"
+        " gravity-compensated (devices.gravity), so it stays the vertical load. 45 deg left 16 mm clearance at z"
+        " 0.32, 50 deg 23 mm at 0.35, 55 deg 31 mm (bench_posture)",
     )
     transport: Vec3 = Field(
         (0.12, -0.64, 0.20),

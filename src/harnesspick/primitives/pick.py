@@ -16,6 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, MotionResult, Pose, WrenchSample
 from harnesspick.primitives.guards import ForceGuard
+from harnesspick.primitives.orientation import tilt_forward
 
 # The simulated and the original hand both put the TCP 9 mm behind the fingertips (nextage-kinematics sec. 4).
 TCP_BEHIND_TIPS = 0.009
@@ -97,14 +98,17 @@ def grasp(
 
 def lift(
     arm: Arm, ft: ForceTorqueSensor, to: float | Sequence[float], f_stop: float = 3.0, speed_scale: float = 0.25,
+    tilt: float = 0.0,
 ) -> PrimitiveLog:
-    """Lift in a straight line, tool orientation kept, stopping at once when Fz > ``f_stop``.
+    """Lift in a straight line, stopping at once when Fz > ``f_stop``.
 
     ``to`` is either a height (base-frame z: straight up) or a base-frame point (the original cell lifted to a
-    fixed pose above the bin, which keeps the motion inside the arm's reach).
+    fixed pose above the bin, which keeps the motion inside the arm's reach). The tool orientation is kept, or,
+    with ``tilt`` (rad), tilted forward on the way (:func:`~harnesspick.primitives.orientation.tilt_forward`; give
+    a gravity-compensated ``ft`` then, :class:`harnesspick.devices.gravity.GravityCompensatedSensor`).
     """
     log = PrimitiveLog("lift", {"to": to if isinstance(to, float | int) else [float(x) for x in to],
-                                "f_stop": f_stop, "speed_scale": speed_scale})
+                                "f_stop": f_stop, "speed_scale": speed_scale, "tilt": tilt})
     start = arm.tool_pose()
     t0 = ft.latest().t
     tripped: list[WrenchSample] = []
@@ -122,7 +126,7 @@ def lift(
         goal = np.array([start.position[0], start.position[1], float(to)])
     else:
         goal = np.asarray(to, float)
-    target = Pose(goal, start.quaternion)
+    target = Pose(goal, tilt_forward(start.quaternion, tilt) if tilt else start.quaternion)
     res = arm.move_tool(target, speed_scale=speed_scale, monitor=monitor, linear=True)
     log.motions.append(res)
     log.forces = ft.read_since(t0)

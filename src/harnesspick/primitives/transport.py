@@ -11,22 +11,16 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose
 from harnesspick.primitives.guards import ForceGuard
+from harnesspick.primitives.orientation import level, roll_about_tool, tilt_forward
 from harnesspick.primitives.pick import PrimitiveLog
 
 
 def _hold(arm: Arm, seconds: float) -> None:
     if seconds > 0:
         arm.move_joints(arm.joint_positions(), duration=seconds)
-
-
-def _roll(q: np.ndarray, angle: float) -> np.ndarray:
-    """Quaternion (w, x, y, z) rotated by ``angle`` about its own z (approach) axis."""
-    r = Rotation.from_quat(np.roll(np.asarray(q, float), -1)) * Rotation.from_rotvec([0.0, 0.0, angle])
-    return np.roll(r.as_quat(), 1)
 
 
 def _unreachable(res) -> bool:
@@ -42,7 +36,8 @@ def monitored_move(
 
     A target the arm cannot reach (IK or self-collision) is retried as a joint move, then rolled by pi about the
     tool axis (the same parallel-jaw grasp), and with ``free_yaw`` also by +-pi/2 (where the yaw does not matter,
-    as over the goal bin).
+    as over the goal bin). ``ft`` should report the vertical load when ``quaternion`` tilts the hand
+    (:class:`harnesspick.devices.gravity.GravityCompensatedSensor`).
     """
     guard = ForceGuard(ft, f_stop, f_max).begin()
     start = arm.tool_pose()
@@ -54,10 +49,10 @@ def monitored_move(
     if _unreachable(res) and linear:
         res = arm.move_tool(target, speed_scale=speed_scale, monitor=guard, linear=False)  # joint-space fallback
     rolls = (np.pi, np.pi / 2, -np.pi / 2) if free_yaw else (np.pi,)
-    for angle in rolls if quaternion is None else ():
+    for angle in rolls:
         if not _unreachable(res):
             break
-        rolled = Pose(target.position, _roll(target.quaternion, angle))
+        rolled = Pose(target.position, roll_about_tool(target.quaternion, angle))
         res = arm.move_tool(rolled, speed_scale=speed_scale, monitor=guard, linear=False)
         log.params["rolled"] = float(angle)
     log.motions.append(res)
@@ -77,12 +72,13 @@ def monitored_move(
 
 def lift_monitored(
     arm: Arm, ft: ForceTorqueSensor, height: float, f_stop: float | None, f_max: float, speed_scale: float = 0.25,
-    via_height: float | None = None, then: Sequence[float] | None = None,
+    via_height: float | None = None, then: Sequence[float] | None = None, tilt: float = 0.0,
 ) -> PrimitiveLog:
     """Algorithm 1's "Lift with force monitoring": straight up to z = ``height``, stopping when Fz > F_stop.
 
     With ``via_height`` and ``then``: straight up to ``via_height`` (clear of the bin; reachable, since the grasp
-    approached from there), then to the TCP position ``then`` -- both under the same monitor, one force stream.
+    approached from there), then to the TCP position ``then`` with the tool tilted by ``tilt`` (rad, see
+    :func:`tilt_forward`) -- both under the same monitor, one force stream.
     """
     p = np.asarray(arm.tool_pose().position, float)
     if via_height is None or then is None:
@@ -90,7 +86,8 @@ def lift_monitored(
     first = monitored_move(arm, ft, (p[0], p[1], max(via_height, p[2])), f_stop, f_max, speed_scale, name="lift")
     if not first.ok or first.params.get("stopped"):
         return first
-    second = monitored_move(arm, ft, then, f_stop, f_max, speed_scale, name="lift")
+    q = tilt_forward(arm.tool_pose().quaternion, tilt) if tilt else None
+    second = monitored_move(arm, ft, then, f_stop, f_max, speed_scale, name="lift", quaternion=q)
     second.motions = first.motions + second.motions
     second.forces = first.forces + [s for s in second.forces if not first.forces or s.t > first.forces[-1].t]
     second.params["from"] = first.params["from"]
@@ -111,8 +108,10 @@ def transport(
     arm: Arm, ft: ForceTorqueSensor, goal: Sequence[float], f_stop: float | None, f_max: float,
     speed_scale: float = 0.4,
 ) -> PrimitiveLog:
-    """Carry the held harness to the TCP position ``goal`` above the goal bin, stopping when Fz > F_stop."""
-    return monitored_move(arm, ft, goal, f_stop, f_max, speed_scale, name="transport", free_yaw=True)
+    """Carry the held harness to the TCP position ``goal`` above the goal bin, stopping when Fz > F_stop. The tool
+    ends pointing down (any lift tilt removed), so the harness is lowered straight into the bin."""
+    q = level(arm.tool_pose().quaternion)
+    return monitored_move(arm, ft, goal, f_stop, f_max, speed_scale, name="transport", free_yaw=True, quaternion=q)
 
 
 def put(
@@ -137,8 +136,10 @@ def put_back(
     arm: Arm, gripper: Gripper, ft: ForceTorqueSensor, above: Sequence[float], height: float, f_max: float,
     speed_scale: float = 0.4,
 ) -> PrimitiveLog:
-    """Return above the main bin at ``above`` (TCP position), lower to ``height``, open: the harness goes back."""
-    log = monitored_move(arm, ft, above, None, f_max, speed_scale, name="put_back_move")
+    """Return above the main bin at ``above`` (TCP position, tool down), lower to ``height``, open: the harness
+    goes back."""
+    log = monitored_move(arm, ft, above, None, f_max, speed_scale, name="put_back_move",
+                         quaternion=level(arm.tool_pose().quaternion))
     rel = put(arm, gripper, ft, height, f_max, speed_scale, name="put_back")
     rel.motions = log.motions + rel.motions
     rel.forces = log.forces + rel.forces

@@ -18,6 +18,7 @@ import mujoco
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from harnesspick.devices.gravity import GravityCompensatedSensor
 from harnesspick.sim.bin_filling import FillConfig, SettledBin, add_harnesses, fill_bin
 from harnesspick.sim.camera import SimDepthCamera, add_camera
 from harnesspick.sim.engine import Simulation
@@ -87,6 +88,8 @@ class SimCell:
         self._home()
         sb.apply(model, self.sim.data)
         self.ft = SimForceTorqueSensor(self.sim, self.cfg.ft_sensor)
+        self.wrist_ft = GravityCompensatedSensor(self.ft, self.robot.right, self.ft.hand_load())
+        """The wrist sensor as the policy reads it: gravity-compensated for the hand's tilt (devices.gravity)."""
         self.camera = SimDepthCamera(self.sim, self.cfg.layout, seed=sb.seed if camera_seed is None else camera_seed,
                                      effects=self.cfg.camera_effects)
         self.truth = GroundTruth(model, self.sim.data, sb.n, self.cfg.layout)
@@ -141,6 +144,8 @@ class SimCell:
         self._home()
         self.sim.remove_hooks_of(self.ft)  # a fresh sensor: no samples from the rewound timeline
         self.ft = SimForceTorqueSensor(self.sim, self.cfg.ft_sensor)
+        self.wrist_ft = GravityCompensatedSensor(self.ft, self.robot.right, self.ft.hand_load())
+        """The wrist sensor as the policy reads it: gravity-compensated for the hand's tilt (devices.gravity)."""
 
     def _home(self) -> None:
         self.robot.set_joints(left=_mirror(HOME_RIGHT), right=HOME_RIGHT, chest=0.0)

@@ -21,7 +21,7 @@ an upper bound on the electrical noise.
 
 Tare: the mean of the un-tared samples of the last ``tare_window`` seconds (default 1 s, like the original loop's
 ~18-sample, 1 s ``F0_reset``); if there are none yet, one sample taken now. Samples keep the offset in force when
-they were taken.
+they were taken, except the newest, which a tare re-zeroes (it is what ``latest()`` returns until the next sample).
 """
 
 from __future__ import annotations
@@ -136,6 +136,9 @@ class SimForceTorqueSensor:
         if not raws:
             raws = [self._measure()]
         self.bias = np.mean(raws, axis=0)
+        if self._out:  # the newest sample is what latest() returns until the next one: re-zero it too
+            last, w = self._out[-1], self._raw[-1] - self.bias
+            self._out[-1] = WrenchSample(last.t, w[:3].copy(), w[3:].copy(), rotation=last.rotation)
 
     def latest(self) -> WrenchSample:
         """The newest sample (one is taken now if none exists yet)."""

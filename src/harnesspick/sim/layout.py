@@ -56,10 +56,14 @@ class CellLayout(BaseModel):
     the wall between the bins (its set shape sticks out 10-20 cm sideways from the gripper)."""
     camera: CameraConfig = CameraConfig()
     lift_point: tuple[float, float, float] = Field(
-        (0.40, -0.25, 0.10),
-        description="TCP position (WAIST) a lift ends at, tool down, 30 cm above the main bin floor: the highest the"
-        " right arm holds the tool down there without its hand entering its own elbow (sim.self_collision; the"
-        " policy's CellPoses uses the same point)",
+        (0.42, -0.15, 0.35),
+        description="TCP position (WAIST) a lift ends at, 55 cm above the main bin floor as in the original cell, with"
+        " the tool tilted by lift_tilt (the policy's CellPoses uses the same pose)",
+    )
+    lift_tilt: float = Field(
+        0.96,
+        description="tool tilt (rad) at the lift point, tool tip away from the robot: tool down, the right arm's hand"
+        " enters its own elbow above z 0.10-0.12 (sim.self_collision)",
     )
 
     def to_world(self, p_waist: tuple[float, float, float] | np.ndarray) -> np.ndarray:
