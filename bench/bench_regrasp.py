@@ -44,10 +44,12 @@ def run_case(seed: int, link: int, cache: str, search: bool, harness: str = "med
     m = cell.sim.model
     trunk = [b for b in cell.truth.body_ids[0] if m.body(b).name.startswith("h0_t")]
     out: dict = {"seed": seed, "link": link}
-    g = grasp(cell.robot.right, cell.robot.right_gripper, cell.ft, grasp_pose_on_link(cell, trunk[link]),
+    ft = cell.wrist_ft  # gravity-compensated, as the policy reads it (the lift tilts the hand)
+    g = grasp(cell.robot.right, cell.robot.right_gripper, ft, grasp_pose_on_link(cell, trunk[link]),
               safe_height(cell))
-    lift = lift_monitored(cell.robot.right, cell.ft, 0.22, None, 25.0, via_height=safe_height(cell),
-                          then=(0.33, -0.25, 0.22))
+    lay = cell.cfg.layout  # the policy's lift pose
+    lift = lift_monitored(cell.robot.right, ft, lay.lift_point[2], None, 25.0, via_height=safe_height(cell),
+                          then=lay.lift_point, tilt=lay.lift_tilt)
     before = held_link(cell, trunk)
     if not (g.ok and lift.ok) or before is None:
         out.update(result="setup failed (grasp or lift)", counted=False)
@@ -55,8 +57,7 @@ def run_case(seed: int, link: int, cache: str, search: bool, harness: str = "med
         return out
     kw = {} if search else {"search": (0.0,), "contact_force": 1e9, "approach_speed": 0.5}
     t0 = time.perf_counter()
-    log = regrasp(cell.robot.right, cell.robot.right_gripper, cell.robot.left, cell.robot.left_gripper, cell.ft,
-                  **kw)
+    log = regrasp(cell.robot.right, cell.robot.right_gripper, cell.robot.left, cell.robot.left_gripper, ft, **kw)
     after = held_link(cell, trunk)
     mid = (len(trunk) - 1) / 2
     moved = after is not None and abs(after - mid) <= abs(before - mid) - 2
