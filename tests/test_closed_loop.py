@@ -290,6 +290,15 @@ def test_step_budget_ends_the_attempt_as_a_failure():
     assert res.outcome == "budget_exceeded" and res.steps == 4
 
 
+def test_a_budget_used_up_by_the_delivering_put_does_not_undo_the_delivery():
+    # grasp, lift, spin, transport, put: the fifth primitive releases the harness into the goal bin
+    cfg = PolicyConfig.model_validate({"loop": {"max_steps": 5}})
+    w, dev, loop = make({"lift": [ramp(0.0, 0.8)], "transport": [const(0.8)]}, cfg)
+    res = loop.run(dev, [Grasp()])
+    assert names(res)[-2:] == ["put", "home"]
+    assert res.outcome == "delivered", res.message
+
+
 def test_nothing_between_the_jaws_ends_at_once():
     w, dev, loop = make({"lift": [const(0.0)]})
     dev.main_gripper.closed_width = 0.0

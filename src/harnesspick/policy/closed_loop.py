@@ -148,7 +148,9 @@ class _Attempt:
     def decide(self, msg: str) -> None:
         self.res.decisions.append(msg)
 
-    def record(self, log: PrimitiveLog) -> PrimitiveLog:
+    def record(self, log: PrimitiveLog, final: bool = False) -> PrimitiveLog:
+        """Log a primitive; then the safety and budget checks. ``final``: the attempt's last primitive (the put that
+        delivers), after which a budget no longer matters -- the release happened."""
         r, lc = self.res, self.cfg.loop
         r.primitives.append(log)
         r.steps += 1
@@ -157,6 +159,8 @@ class _Attempt:
         if not log.ok and log.message.startswith("safety"):
             self.dev.main_gripper.open()
             raise _End("safety_abort", f"{log.name}: {log.message}; gripper opened")
+        if final:
+            return log
         if r.steps >= lc.max_steps:
             raise _End("budget_exceeded", f"step budget of {lc.max_steps} primitives used up")
         if self.now() - self.t0 > lc.max_time:
@@ -282,7 +286,7 @@ class ClosedLoop:
             if ok_transport and fz_t < self.tuner.f_fail + th.success_margin and held and fz_t >= th.empty_fz:
                 a.decide(f"transport {r.n_transport} clean, F_z^t {fz_t:.3f} N < F_fail {self.tuner.f_fail:.3f} N"
                          f" (+{th.success_margin:.2f}): put")
-                a.record(put(d.main, d.main_gripper, d.ft, p.put_height, th.f_max))
+                a.record(put(d.main, d.main_gripper, d.ft, p.put_height, th.f_max), final=True)
                 r.outcome, r.message = "delivered", f"delivered after {r.n_transport} transport(s)"
                 return
             if not held or fz_t < th.empty_fz:
@@ -380,7 +384,7 @@ class OpenLoop:
             a.res.n_transport = 1
             fz_t, _ = measure_fz(dev.main, dev.ft, lc.settle, lc.fz_window)
             a.res.fz_t.append(fz_t)
-            a.record(put(dev.main, dev.main_gripper, dev.ft, p.put_height, th.f_max))
+            a.record(put(dev.main, dev.main_gripper, dev.ft, p.put_height, th.f_max), final=True)
             a.res.outcome, a.res.message = "released", "open loop: released over the goal bin, unchecked"
         except _End as e:
             a.res.outcome, a.res.message = e.outcome, e.message
