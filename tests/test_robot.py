@@ -418,3 +418,24 @@ def test_ik_keeps_the_hand_clear_of_the_arm():
     res = arm.move_tool(Pose(np.array([0.40, -0.25, 0.40]), down))
     assert not res.completed
     assert arm.hand_clearance() >= 0.019
+
+
+def test_one_large_ik_step_does_not_slow_the_whole_cartesian_line():
+    """Waypoints evenly spaced in tool space, one joint step 4x the others (where the IK's self-collision limit
+    engages): the spline's knots follow the joint steps, so its curvature stays near zero on a straight joint path,
+    and the tool-distance limit, spread evenly over the waypoints, still holds on every segment."""
+    from scipy.interpolate import CubicSpline
+
+    from harnesspick.sim.robot import _Path, _plan_profile
+
+    steps = np.full(30, 0.03)
+    steps[20] = 0.12
+    q = np.outer(np.concatenate([[0.0], np.cumsum(steps)]), np.ones(6) / np.sqrt(6))
+    path = _Path(q)
+    uniform = CubicSpline(np.linspace(0, 1, len(q)), q, axis=0, bc_type="natural")
+    d2_uniform = np.abs(uniform(np.linspace(0, 1, 400), 2)).max()
+    assert path.d2.max() < 0.05 * d2_uniform
+    tool_len, v_tool = 0.30, 0.10  # a 0.30 m line at 0.10 m/s, spread evenly over the 30 steps
+    prof = _plan_profile(path, np.full(6, 1.0), np.full(6, 2.0), [(tool_len * path.stretch, v_tool, 1.0)])
+    seg_s = np.diff(path.spline.x)
+    assert np.max(tool_len / 30 / seg_s) * prof.V <= v_tool + 1e-9

@@ -122,18 +122,34 @@ class ControlConfig(BaseModel):
 
 
 class _Path:
-    """q(s) for s in [0, 1]: a straight line (2 waypoints) or a natural cubic spline through the waypoints."""
+    """q(s) for s in [0, 1]: a straight line (2 waypoints) or a natural cubic spline through the waypoints.
+
+    Spline knots: each step between waypoints gets the larger of its share of the joint-space length and of the
+    waypoint count (then normalised). The waypoints of a Cartesian line are evenly spaced in tool space, but the IK
+    can take one much larger joint step among them (measured: 0.1 rad among 0.03 rad steps where the IK's
+    self-collision limit engaged); with uniform knots that step made the spline's curvature, and so the whole
+    motion's duration, 10-40x larger (100 s transports). ``stretch`` >= 1 is how much faster than uniform the
+    path runs through its waypoints anywhere, so limits on quantities spread evenly over the waypoints (tool
+    distance and angle) stay exact when multiplied by it.
+    """
 
     def __init__(self, waypoints: np.ndarray):
         self.q = np.asarray(waypoints, dtype=float)
         n = len(self.q)
         self.linear = n == 2
+        self.stretch = 1.0
         if self.linear:
             self.d = self.q[1] - self.q[0]
             self.d1 = np.abs(self.d)
             self.d2 = np.zeros_like(self.d)
         else:
-            self.spline = CubicSpline(np.linspace(0.0, 1.0, n), self.q, axis=0, bc_type="natural")
+            step = np.linalg.norm(np.diff(self.q, axis=0), axis=1)
+            share = np.maximum(step / max(float(step.sum()), 1e-12), 1.0 / (n - 1))
+            share /= share.sum()
+            self.stretch = float(np.max((1.0 / (n - 1)) / share))
+            knots = np.concatenate([[0.0], np.cumsum(share)])
+            knots[-1] = 1.0
+            self.spline = CubicSpline(knots, self.q, axis=0, bc_type="natural")
             ss = np.linspace(0.0, 1.0, max(200, 8 * n))
             self.d1 = np.abs(self.spline(ss, 1)).max(axis=0)
             self.d2 = np.abs(self.spline(ss, 2)).max(axis=0)
@@ -432,7 +448,7 @@ class _JointMover:
         path = _Path(waypoints)
         vmax = g.vmax * c.vel_margin * s
         amax = g.amax * c.acc_margin * s * s
-        extra = [(length, v * s, a * s * s) for length, v, a in extra]
+        extra = [(length * path.stretch, v * s, a * s * s) for length, v, a in extra]
         prof = _plan_profile(path, vmax, amax, extra, c.jerk_time)
         if prof is not None and duration is not None:
             if duration > prof.T:
