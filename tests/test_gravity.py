@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from harnesspick.devices.gravity import GRAVITY, GravityCompensatedSensor, HandLoad, compensate, identify_hand_load
+from harnesspick.devices.gravity import (
+    GRAVITY,
+    GravityCompensatedSensor,
+    HandLoad,
+    compensate,
+    identify_hand_load,
+    measure_hand_load,
+)
 from harnesspick.devices.interfaces import Pose, WrenchSample
 from harnesspick.policy.closed_loop import Devices
 from harnesspick.primitives.regrasp import TOOL_DOWN
@@ -101,6 +108,15 @@ def test_tilted_empty_hand_reads_zero_once_compensated_and_its_load_is_identifie
     est = identify_hand_load(*zip(*readings, strict=True), ft.r_tare)
     assert est.mass == pytest.approx(model_load.mass, rel=0.05)
     assert np.allclose(est.com, model_load.com, atol=0.01)
+
+
+def test_measure_hand_load_on_the_simulated_cell_finds_the_models_hand(cell):
+    cell.reset()
+    _move_and_hold(cell, HOME_DOWN)
+    est = measure_hand_load(cell.robot.right, cell.ft, (0.40, -0.25, 0.10))
+    true = cell.ft.hand_load()
+    assert est.mass == pytest.approx(true.mass, rel=0.05)
+    assert np.allclose(est.com, true.com, atol=0.01)
 
 
 def test_a_weight_hung_on_the_tilted_hand_reads_its_weight_as_fz(cell):
