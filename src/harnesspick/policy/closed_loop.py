@@ -373,8 +373,9 @@ class OpenLoop:
             # A helix rises while it circles: start it that much lower, so it ends at the lift height (the arm
             # reaches no higher, see CellPoses.lift_height).
             z = p.lift_height - (helix_height(act, c.circle.rise) if act else 0.0)
+            xy = c.circle.start_xy if act else p.lift_xy
             a.record(lift_monitored(dev.main, dev.ft, z, None, th.f_max, lc.lift_speed,
-                                    via_height=min(safe, z), then=(*p.lift_xy, z), tilt=p.lift_tilt))
+                                    via_height=min(safe, z), then=(*xy, z), tilt=p.lift_tilt))
             if act is not None and act > 0:
                 a.decide(f"circling action {act}")
                 a.record(circle(dev.main, dev.ft, act, scale_xy=c.circle.scale_xy, rise=c.circle.rise,
