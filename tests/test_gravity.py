@@ -68,6 +68,51 @@ def test_identify_refuses_orientations_that_show_no_weight():
         HandLoad(float("nan"))
 
 
+class _UnstampedFT:
+    """A tared sensor whose samples carry no orientation (like a plain DynPick driver): the readings of the hand
+    and a payload at whatever orientation the fake arm holds."""
+
+    sample_rate_hz = 20.0
+
+    def __init__(self, arm, hand, payload):
+        self.arm, self.hand, self.payload, self.t, self.samples = arm, hand, payload, 0.0, []
+
+    def tare(self) -> None:
+        self.r0 = self.arm.r
+
+    def latest(self) -> WrenchSample:
+        self.t += 0.05
+        s = _reading(self.hand, self.arm.r, self.r0, self.payload)
+        self.samples.append(WrenchSample(self.t, s.force, s.torque))
+        return self.samples[-1]
+
+    def read_since(self, t: float) -> list[WrenchSample]:
+        return [s for s in self.samples if s.t >= t]
+
+
+class _PoseArm:
+    def __init__(self, r):
+        self.r = r
+
+    def tool_pose(self) -> Pose:
+        return Pose(np.zeros(3), np.roll(Rotation.from_matrix(self.r).as_quat(), 1))
+
+
+def test_unstamped_samples_take_the_arm_orientation_recorded_nearest_in_time():
+    hand = HandLoad(0.44, (0.0, 0.0, 0.05))
+    arm = _PoseArm(DOWN)
+    raw = _UnstampedFT(arm, hand, np.array([0.0, 0.0, -0.5]))
+    ft = GravityCompensatedSensor(raw, arm, hand)
+    ft.tare()
+    assert ft.latest().fz == pytest.approx(0.5, abs=1e-9)
+    arm.r = _tilted(50)
+    tilted = ft.latest()  # a monitor call: the orientation is recorded with the sample
+    assert tilted.fz == pytest.approx(0.5, abs=1e-9) and abs(raw.samples[-1].fz - 0.5) > 0.5
+    arm.r = DOWN  # later read_since of the tilted sample still uses the orientation recorded at its time
+    past = [s for s in ft.read_since(tilted.t) if s.t == tilted.t]
+    assert past and past[0].fz == pytest.approx(0.5, abs=1e-9)
+
+
 @pytest.fixture(scope="module")
 def cell(tmp_path_factory):
     c = SimCell.create("medium", n=1, seed=0, cache_dir=tmp_path_factory.mktemp("grav_bins"))

@@ -156,6 +156,7 @@ class GravityCompensatedSensor:
     def __post_init__(self) -> None:
         self.sample_rate_hz = float(self.ft.sample_rate_hz)
         self._tare_known = False
+        self._times: np.ndarray | None = None  # cached times of _poses
 
     def _tool_rotation(self) -> np.ndarray:
         q = np.asarray(self.arm.tool_pose().quaternion, float)
@@ -167,8 +168,9 @@ class GravityCompensatedSensor:
             return r
         if not self._poses:
             return self._tool_rotation()
-        ts = np.fromiter((t for t, _ in self._poses), float)
-        return self._poses[int(np.argmin(np.abs(ts - s.t)))][1]
+        if self._times is None:
+            self._times = np.fromiter((t for t, _ in self._poses), float)
+        return self._poses[int(np.argmin(np.abs(self._times - s.t)))][1]
 
     def tare(self) -> None:
         """Tare the wrapped sensor and remember the orientation it was tared at."""
@@ -183,6 +185,7 @@ class GravityCompensatedSensor:
         self._poses.append((float(t), r))
         while self._poses and self._poses[0][0] < t - self.history_s:
             self._poses.popleft()
+        self._times = None
 
     def _out(self, s: WrenchSample) -> WrenchSample:
         if not self._tare_known:  # never tared here: pass through (the wrapped sensor's own zero)
@@ -195,8 +198,10 @@ class GravityCompensatedSensor:
             self._record(s.t)
         return self._out(s)
 
-    def read_since(self, t: float) -> list[WrenchSample]:
-        return [self._out(s) for s in self.ft.read_since(t)]
+    def read_since(self, t: float, **kwargs) -> list[WrenchSample]:
+        """The wrapped sensor's samples since ``t`` (its keyword options, e.g. ``allow_stale``, passed on),
+        compensated."""
+        return [self._out(s) for s in self.ft.read_since(t, **kwargs)]
 
     def mean_since(self, t: float) -> WrenchSample:
         """Mean of the compensated samples since t (or the latest)."""
