@@ -5,10 +5,11 @@ bin upward, as a lift goes, for nine yaws about the tool axis (each also rolled 
 It prints how many yaws reach the point and the worst hand clearance (mm) over the pose and the default swing
 and spin strokes started there (the swing flips directions that would fold the hand, as the primitive does).
 
-    python bench/bench_posture.py                       # the default lift point and goal pose
+    python bench/bench_posture.py                       # the default lift point (tool down and tilted), goal
     python bench/bench_posture.py --x 0.35 0.40 --y -0.25 --z 0.05 0.10 0.15
+    python bench/bench_posture.py --x 0.42 --y -0.15 --z 0.30 0.35 --tilt 45 55   # tool tilted forward (deg)
 
-Ends with one JSON line {"x,y,z": [reached yaws, worst clearance mm], ...}.
+Ends with one JSON line {"x,y,z,tilt": [reached yaws, worst clearance mm], ...}.
 """
 
 from __future__ import annotations
@@ -49,22 +50,24 @@ def main() -> None:
     ap.add_argument("--x", type=float, nargs="+")
     ap.add_argument("--y", type=float, nargs="+")
     ap.add_argument("--z", type=float, nargs="+")
-    ap.add_argument("--tilt", type=float, nargs="+", default=[0.0],
+    ap.add_argument("--tilt", type=float, nargs="+", default=None,
                     help="tool tilt (deg) about the base y axis, positive = tool tip away from the robot (+x)")
     a = ap.parse_args()
+    lift_tilt = math.degrees(cfg.poses.lift_tilt)
     if a.x or a.y or a.z:
-        points = [(x, y, z) for x in (a.x or [cfg.poses.lift_xy[0]]) for y in (a.y or [cfg.poses.lift_xy[1]])
-                  for z in (a.z or [cfg.poses.lift_height])]
-    else:
+        points = [(x, y, z, t) for x in (a.x or [cfg.poses.lift_xy[0]]) for y in (a.y or [cfg.poses.lift_xy[1]])
+                  for z in (a.z or [cfg.poses.lift_height]) for t in (a.tilt or [0.0])]
+    else:  # tool down up the lift point, the (tilted) lift pose, the transport pose (tool down)
         lx, ly = cfg.poses.lift_xy
-        points = [(lx, ly, z) for z in (0.05, 0.10, 0.12, 0.15, 0.20, 0.40)] + [tuple(cfg.poses.transport)]
+        points = [(lx, ly, z, 0.0) for z in (0.05, 0.10, 0.12, 0.15, 0.20)]
+        points += [(lx, ly, cfg.poses.lift_height, t) for t in (0.0, lift_tilt)] + [(*cfg.poses.transport, 0.0)]
     ik = _ArmIK("right", RobotConfig(), ControlConfig())
     arm = _ArmModel()
     q_all = np.zeros(13)
     q_all[1:7] = named_poses()["init_rtm"]["left"]
     strokes = ((tuple(cfg.swing.theta0), 1.0), ((0.0, 0.0, cfg.spin.theta5), 1.0), ((0.0, 0.0, cfg.spin.theta5), -1.0))
     out = {}
-    for (x, y, z), tilt in ((pt, t) for pt in points for t in a.tilt):
+    for x, y, z, tilt in points:
         reached, worst = 0, math.inf
         for yaw in range(0, 180, 20):
             best = None
