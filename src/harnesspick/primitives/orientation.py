@@ -15,16 +15,19 @@ def roll_about_tool(q: np.ndarray, angle: float) -> np.ndarray:
 
 
 def level(q: np.ndarray) -> np.ndarray:
-    """The tool-down quaternion (w, x, y, z) with the jaws' closing axis (tool y) along the horizontal projection of
-    the current one: ``q`` with any tilt removed, the same yaw."""
-    r = Rotation.from_quat(np.roll(np.asarray(q, float), -1)).as_matrix()
-    y = r[:, 1] - r[2, 1] * np.array([0.0, 0.0, 1.0])
-    if np.linalg.norm(y) < 1e-6:  # jaw axis vertical: keep the approach axis's horizontal direction instead
-        y = np.cross([0.0, 0.0, 1.0], r[:, 2])
-    y /= np.linalg.norm(y)
-    z = np.array([0.0, 0.0, -1.0])
-    m = np.column_stack([np.cross(y, z), y, z])
-    return np.roll(Rotation.from_matrix(m).as_quat(), 1)
+    """``q`` (w, x, y, z) turned by the smallest rotation that points its approach axis (tool z) straight down: any
+    tilt removed, the yaw kept. It exactly undoes :func:`tilt_forward`."""
+    r = Rotation.from_quat(np.roll(np.asarray(q, float), -1))
+    z = r.as_matrix()[:, 2]
+    down = np.array([0.0, 0.0, -1.0])
+    axis = np.cross(z, down)
+    s, c = float(np.linalg.norm(axis)), float(z @ down)
+    if s < 1e-12:
+        if c > 0:
+            return np.roll(r.as_quat(), 1)
+        axis, s = r.as_matrix()[:, 0], 1.0  # pointing straight up: turn over about the tool x axis
+    turned = Rotation.from_rotvec(axis / s * np.arctan2(s, c)) * r
+    return np.roll(turned.as_quat(), 1)
 
 
 def tilt_forward(q: np.ndarray, tilt: float) -> np.ndarray:
