@@ -14,10 +14,10 @@ from harnesspick.devices.gravity import (
     HandLoad,
     compensate,
     identify_hand_load,
-    measure_hand_load,
 )
 from harnesspick.devices.interfaces import Pose, WrenchSample
 from harnesspick.policy.closed_loop import Devices
+from harnesspick.primitives.hand_load import measure_hand_load
 from harnesspick.primitives.regrasp import TOOL_DOWN
 from harnesspick.sim.cell import SimCell
 

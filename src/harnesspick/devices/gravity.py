@@ -18,7 +18,8 @@ grasp does, the reported z component is the vertical load (+ = pulling down), wh
 exactly the tared reading.
 
 :func:`identify_hand_load` estimates m and c by least squares from tared readings of the empty hand at several
-orientations (the usual payload identification), so a real cell needs no CAD data.
+orientations (the usual payload identification), so a real cell needs no CAD data;
+:func:`harnesspick.primitives.hand_load.measure_hand_load` takes those readings on a cell.
 """
 
 from __future__ import annotations
@@ -92,42 +93,6 @@ def identify_hand_load(
     rows = [-_skew(mass * u) for u in unit]
     com, *_ = np.linalg.lstsq(np.vstack(rows), np.concatenate([np.asarray(t, float) for t in torques]), rcond=None)
     return HandLoad(mass, tuple(float(x) for x in com))
-
-
-def measure_hand_load(
-    arm: Arm, ft: ForceTorqueSensor, position: Sequence[float], tilts: Sequence[tuple[str, float]] = (
-        ("y", 50.0), ("x", 30.0), ("x", -30.0), ("y", -20.0)),
-    settle: float = 1.5, window: float = 0.5, speed_scale: float = 0.5,
-) -> HandLoad:
-    """Identify the empty hand's mass and COM on a cell: tare at ``position`` with the arm's current orientation,
-    then hold the hand at each tilt (base axis, degrees) for ``settle`` s and average the last ``window`` s of tared
-    readings; least squares as :func:`identify_hand_load`. ``ft`` is the wrist sensor itself, not a compensated view.
-    The gripper must be empty and free of contacts. The arm ends back at the start orientation."""
-    start = arm.tool_pose()
-    r_start = Rotation.from_quat(np.roll(np.asarray(start.quaternion, float), -1))
-
-    def go(r: Rotation) -> np.ndarray:
-        q = np.roll(r.as_quat(), 1)
-        res = arm.move_tool(type(start)(np.asarray(position, float), q), speed_scale=speed_scale)
-        if not res.completed:
-            raise RuntimeError(f"hand-load calibration pose unreachable: {res.reason}")
-        arm.move_joints(arm.joint_positions(), duration=settle)
-        q_now = np.asarray(arm.tool_pose().quaternion, float)  # as reached, not as commanded
-        return Rotation.from_quat(np.roll(q_now, -1)).as_matrix()
-
-    r0 = go(r_start)
-    ft.tare()
-    rots, forces, torques = [], [], []
-    for axis, deg in tilts:
-        r = go(Rotation.from_euler(axis, -deg, degrees=True) * r_start)
-        t = ft.latest().t
-        arm.move_joints(arm.joint_positions(), duration=window)
-        samples = [x for x in ft.read_since(t) if x.t > t] or [ft.latest()]
-        rots.append(r)
-        forces.append(np.mean([x.force for x in samples], axis=0))
-        torques.append(np.mean([x.torque for x in samples], axis=0))
-    go(r_start)
-    return identify_hand_load(rots, forces, torques, r0)
 
 
 def _skew(v: np.ndarray) -> np.ndarray:

@@ -22,6 +22,20 @@ from harnesspick.primitives.orientation import tilt_forward
 TCP_BEHIND_TIPS = 0.009
 
 
+def hold_still(arm: Arm, seconds: float) -> None:
+    """Keep the arm where it is for ``seconds`` (a zero-length joint move)."""
+    if seconds > 0:
+        arm.move_joints(arm.joint_positions(), duration=seconds)
+
+
+def still_samples(arm: Arm, ft: ForceTorqueSensor, settle: float, window: float) -> list[WrenchSample]:
+    """Hold still ``settle`` s, then return the wrist samples of the next ``window`` s (the newest one if none)."""
+    hold_still(arm, settle)
+    t0 = ft.latest().t
+    hold_still(arm, window)
+    return [s for s in ft.read_since(t0) if s.t > t0] or [ft.latest()]
+
+
 def tool_pose_from_grasp(grasp_pose: Pose, current: Pose | None = None) -> Pose:
     """TCP pose for a grasp pose whose x axis is the closing direction (FGE's convention).
 

@@ -37,7 +37,7 @@ from scipy.spatial.transform import Rotation
 
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose
 from harnesspick.primitives.guards import ContactGuard, ForceGuard
-from harnesspick.primitives.pick import PrimitiveLog
+from harnesspick.primitives.pick import PrimitiveLog, still_samples
 from harnesspick.primitives.swing import LIMIT_MARGIN
 
 
@@ -62,12 +62,7 @@ TOOL_DOWN = tool_frame((0, 0, -1), (1, 0, 0))
 
 
 def _torque(arm: Arm, ft: ForceTorqueSensor, settle: float, window: float) -> np.ndarray:
-    if settle > 0:
-        arm.move_joints(arm.joint_positions(), duration=settle)
-    t0 = ft.latest().t
-    arm.move_joints(arm.joint_positions(), duration=window)
-    s = [x.torque for x in ft.read_since(t0) if x.t > t0] or [ft.latest().torque]
-    return np.mean(np.asarray(s, float), axis=0)
+    return np.mean([x.torque for x in still_samples(arm, ft, settle, window)], axis=0)
 
 
 def regrasp(

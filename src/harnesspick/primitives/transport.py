@@ -15,12 +15,7 @@ import numpy as np
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose
 from harnesspick.primitives.guards import ForceGuard
 from harnesspick.primitives.orientation import level, roll_about_tool, tilt_forward
-from harnesspick.primitives.pick import PrimitiveLog
-
-
-def _hold(arm: Arm, seconds: float) -> None:
-    if seconds > 0:
-        arm.move_joints(arm.joint_positions(), duration=seconds)
+from harnesspick.primitives.pick import PrimitiveLog, hold_still, still_samples
 
 
 def _unreachable(res) -> bool:
@@ -97,10 +92,7 @@ def lift_monitored(
 
 def measure_fz(arm: Arm, ft: ForceTorqueSensor, settle: float = 0.8, window: float = 0.5) -> tuple[float, float]:
     """Hold still ``settle`` s, then F_z^t = mean tared Fz over the next ``window`` s. Returns (mean, std)."""
-    _hold(arm, settle)
-    t0 = ft.latest().t
-    _hold(arm, window)
-    fz = [s.fz for s in ft.read_since(t0) if s.t > t0] or [ft.latest().fz]
+    fz = [s.fz for s in still_samples(arm, ft, settle, window)]
     return float(np.mean(fz)), float(np.std(fz))
 
 
@@ -123,7 +115,7 @@ def put(
     log = monitored_move(arm, ft, (p[0], p[1], height), None, f_max, speed_scale, name=name)
     if log.ok or not log.message.startswith("safety"):
         gripper.open()
-        _hold(arm, 0.3)
+        hold_still(arm, 0.3)
         up = arm.move_tool(Pose(np.array([p[0], p[1], max(height + rise, p[2])]), arm.tool_pose().quaternion),
                            speed_scale=speed_scale)
         log.motions.append(up)

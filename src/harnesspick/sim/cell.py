@@ -87,9 +87,7 @@ class SimCell:
         self.robot = SimRobot(self.sim, robot_cfg, self.cfg.control)
         self._home()
         sb.apply(model, self.sim.data)
-        self.ft = SimForceTorqueSensor(self.sim, self.cfg.ft_sensor)
-        self.wrist_ft = GravityCompensatedSensor(self.ft, self.robot.right, self.ft.hand_load())
-        """The wrist sensor as the policy reads it: gravity-compensated for the hand's tilt (devices.gravity)."""
+        self._new_wrist_sensor()
         self.camera = SimDepthCamera(self.sim, self.cfg.layout, seed=sb.seed if camera_seed is None else camera_seed,
                                      effects=self.cfg.camera_effects)
         self.truth = GroundTruth(model, self.sim.data, sb.n, self.cfg.layout)
@@ -143,9 +141,13 @@ class SimCell:
         self.sim.set_state(self._initial)
         self._home()
         self.sim.remove_hooks_of(self.ft)  # a fresh sensor: no samples from the rewound timeline
+        self._new_wrist_sensor()
+
+    def _new_wrist_sensor(self) -> None:
+        """``ft``: the simulated wrist sensor; ``wrist_ft``: the same as the policy reads it, gravity-compensated for
+        the hand's tilt (devices.gravity)."""
         self.ft = SimForceTorqueSensor(self.sim, self.cfg.ft_sensor)
         self.wrist_ft = GravityCompensatedSensor(self.ft, self.robot.right, self.ft.hand_load())
-        """The wrist sensor as the policy reads it: gravity-compensated for the hand's tilt (devices.gravity)."""
 
     def _home(self) -> None:
         self.robot.set_joints(left=_mirror(HOME_RIGHT), right=HOME_RIGHT, chest=0.0)
