@@ -7,8 +7,11 @@ the harness afterwards at a trunk link at least two links closer to the middle t
 case and ends with one JSON line: {"regrasp_toward_middle": k, "regrasp_cases": n, "regrasp_rate": k / n, ...}.
 
     python bench/bench_regrasp.py [--seeds 0 1 2 3] [--links 1 2 13] [--no-search] [--harness long]
+                                  [--set support_depth=0.08 --set close_on_contact=false] [--jobs 2]
 
-``--no-search`` runs the approaches unguarded at one offset (the search disabled), for comparison.
+``--no-search`` runs the approaches unguarded at one offset (the search disabled), for comparison. ``--set`` overrides
+a keyword argument of ``regrasp`` (a number, true/false, or a comma-separated tuple); ``--jobs`` runs cases in
+parallel processes (one simulation per core).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import json
 import tempfile
 import time
 from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
@@ -39,7 +43,21 @@ def held_link(cell: SimCell, trunk: list[int]) -> int | None:
     return int(np.argmin([np.linalg.norm(cell.sim.data.xipos[t] - tcp) for t in trunk]))
 
 
-def run_case(seed: int, link: int, cache: str, search: bool, harness: str = "medium") -> dict:
+def parse_override(text: str) -> tuple[str, object]:
+    """``key=value`` -> (key, value): a float, a bool (true/false), or a tuple of floats (comma-separated)."""
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"--set wants key=value, got {text!r}")
+    k, v = text.split("=", 1)
+    if v.lower() in ("true", "false"):
+        return k, v.lower() == "true"
+    try:
+        return k, tuple(float(x) for x in v.split(",")) if "," in v else float(v)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"--set {k}: {v!r} is not a number, a bool or a tuple") from e
+
+
+def run_case(seed: int, link: int, cache: str, search: bool, harness: str = "medium",
+             overrides: dict | None = None) -> dict:
     cell = SimCell.create(harness, n=1, seed=seed, cache_dir=cache)
     m = cell.sim.model
     trunk = [b for b in cell.truth.body_ids[0] if m.body(b).name.startswith("h0_t")]
@@ -56,6 +74,7 @@ def run_case(seed: int, link: int, cache: str, search: bool, harness: str = "med
         cell.close()
         return out
     kw = {} if search else {"search": (0.0,), "contact_force": 1e9, "approach_speed": 0.5}
+    kw.update(overrides or {})
     t0 = time.perf_counter()
     log = regrasp(cell.robot.right, cell.robot.right_gripper, cell.robot.left, cell.robot.left_gripper, ft, **kw)
     after = held_link(cell, trunk)
@@ -74,21 +93,26 @@ def main() -> None:
     ap.add_argument("--links", type=int, nargs="+", default=[1, 2, 13])
     ap.add_argument("--no-search", action="store_true", help="unguarded approaches at one offset")
     ap.add_argument("--harness", default="medium", help="harness preset (medium, long) or file")
+    ap.add_argument("--set", dest="overrides", type=parse_override, action="append", default=[],
+                    metavar="KEY=VALUE", help="override a regrasp() keyword argument")
+    ap.add_argument("--jobs", type=int, default=1, help="parallel processes")
     a = ap.parse_args()
-    rows = []
-    with tempfile.TemporaryDirectory() as cache:
-        for s in a.seeds:
-            for k in a.links:
-                r = run_case(s, k, cache, not a.no_search, a.harness)
-                rows.append(r)
-                print(f"seed {s} link {k:2d}: {r['result']}"
-                      + (f" (link {r['before']} -> {r['after']})" if r.get("counted") else ""), flush=True)
+    overrides = dict(a.overrides)
+    cases = [(s, k) for s in a.seeds for k in a.links]
+    with tempfile.TemporaryDirectory() as cache, ProcessPoolExecutor(max(1, a.jobs)) as pool:
+        futures = [pool.submit(run_case, s, k, cache, not a.no_search, a.harness, overrides) for s, k in cases]
+        rows = []
+        for (s, k), f in zip(cases, futures, strict=True):
+            r = f.result()
+            rows.append(r)
+            print(f"seed {s} link {k:2d}: {r['result']}"
+                  + (f" (link {r['before']} -> {r['after']})" if r.get("counted") else ""), flush=True)
     counted = [r for r in rows if r["counted"]]
     k = sum(r["moved"] for r in counted)
     reasons = Counter(r["result"] for r in counted if not r["moved"])
     print(json.dumps({"regrasp_toward_middle": k, "regrasp_cases": len(counted),
                       "regrasp_rate": round(k / max(1, len(counted)), 3), "search": not a.no_search,
-                      "harness": a.harness, "failures": dict(reasons)}))
+                      "harness": a.harness, "overrides": overrides, "failures": dict(reasons)}))
 
 
 if __name__ == "__main__":

@@ -188,3 +188,49 @@ def test_the_newest_sample_reads_zero_right_after_a_tare(cell):
     cell.robot.hold(1.03)  # between two 20 Hz samples
     cell.ft.tare()
     assert np.linalg.norm(cell.ft.latest().force) < 0.6  # noise only (std about 0.13 N per axis)
+
+
+def test_still_wrench_reads_a_compensated_sample_in_the_base_frame_and_the_tool_torque_follows():
+    # The regrasp's torque test compares the torque about the approach axis at the hand-over (tool horizontal). A
+    # gravity-compensated sensor reports in its tare frame (tool down): its z is vertical there, not the approach,
+    # so the primitive must rotate the reading into the tool frame of now.
+    from harnesspick.primitives.regrasp import MAIN_HORIZONTAL, still_wrench
+
+    r_tare = Rotation.from_euler("y", 180, degrees=True).as_matrix()  # tool down
+    r_tool = Rotation.from_quat(np.roll(MAIN_HORIZONTAL, -1)).as_matrix()  # approach +x now
+    m_base = np.array([0.03, -0.02, 0.0])  # a load hanging beside the jaws: torque about horizontal axes
+
+    class _Arm:
+        def joint_positions(self):
+            return np.zeros(6)
+
+        def move_joints(self, q, speed_scale=1.0, monitor=None, duration=None):
+            clock[0] += duration or 0.0
+
+        def tool_pose(self):
+            return Pose(np.zeros(3), MAIN_HORIZONTAL)
+
+    class _Sensor:
+        sample_rate_hz = 20.0
+
+        def __init__(self, rotation):
+            self.rotation = rotation
+
+        def _sample(self, t):
+            r = r_tool if self.rotation is None else self.rotation
+            return WrenchSample(t, r.T @ np.array([0.0, 0.0, -1.0]), r.T @ m_base, rotation=self.rotation)
+
+        def latest(self):
+            return self._sample(clock[0])
+
+        def read_since(self, t):
+            return [self._sample(t + k * 0.05) for k in range(1, int((clock[0] - t) / 0.05) + 1)]
+
+    clock = [0.0]
+    for rotation in (r_tare, None):  # compensated (tare frame) and raw (sensor frame now, = the tool's)
+        f, m = still_wrench(_Arm(), _Sensor(rotation), 0.1, 0.5)
+        assert np.allclose(f, [0.0, 0.0, -1.0]) and np.allclose(m, m_base)
+        m_tool = r_tool.T @ m
+        assert abs(m_tool[2]) == pytest.approx(0.03)  # about the approach (+x): the jaw-axis lean
+    # the tare-frame z component (vertical there) is not the approach torque: reading it raw would see 0
+    assert abs((r_tare.T @ m_base)[2]) < 1e-12

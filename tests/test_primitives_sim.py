@@ -91,11 +91,16 @@ def test_swing_reaches_its_angles_within_the_speed_limits_and_logs_clamps(cache)
     cell.close()
 
 
-def test_regrasp_moves_the_grasp_toward_the_middle_of_the_harness(cache):
-    cell = SimCell.create("medium", n=1, seed=0, cache_dir=cache)
+# One seeded case per preset, grasped two links / one link from an end. The regrasp is a blind, force-guided search
+# and does not succeed every time: bench/bench_regrasp.py measures the rate over seeds and starting links
+# (docs/closed-loop.md); these cases pin down that the mechanism works end to end on each harness.
+@pytest.mark.parametrize(("harness", "seed", "link"), [("medium", 0, 2), ("long", 1, 1)])
+def test_regrasp_moves_the_grasp_toward_the_middle_of_the_harness(cache, harness, seed, link):
+    cell = SimCell.create(harness, n=1, seed=seed, cache_dir=cache)
     trunk = _trunk(cell)
     ft = cell.wrist_ft
-    g = grasp(cell.robot.right, cell.robot.right_gripper, ft, grasp_pose_on_link(cell, trunk[2]), safe_height(cell))
+    g = grasp(cell.robot.right, cell.robot.right_gripper, ft, grasp_pose_on_link(cell, trunk[link]),
+              safe_height(cell))
     assert g.ok and cell.held("right") == [0]
     up = lift_monitored(cell.robot.right, ft, LIFT[2], None, 25.0, via_height=safe_height(cell), then=LIFT,
                         tilt=TILT)

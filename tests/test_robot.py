@@ -11,6 +11,7 @@ from harnesspick.sim.engine import Simulation
 from harnesspick.sim.ft_sensor import FTSensorConfig, SimForceTorqueSensor
 from harnesspick.sim.robot import SimRobot
 from harnesspick.sim.robot_model import (
+    ARM_CONTACT_BIT,
     HELD_CONTYPE,
     ROBOT_CONAFFINITY,
     ROBOT_CONTYPE,
@@ -74,7 +75,10 @@ def test_model_structure_and_collision_bits():
     for g in range(m.ngeom):
         if g == floor or m.geom_contype[g] == 0:
             continue
-        assert m.geom_contype[g] == ROBOT_CONTYPE and m.geom_conaffinity[g] == ROBOT_CONAFFINITY
+        name = m.geom(g).name
+        left, right = name.startswith(("LARM", "LHAND")), name.startswith(("RARM", "RHAND"))
+        assert m.geom_contype[g] == ROBOT_CONTYPE | (ARM_CONTACT_BIT if left else 0), name
+        assert m.geom_conaffinity[g] == ROBOT_CONAFFINITY | (ARM_CONTACT_BIT if right else 0), name
     assert m.ngeom <= 30  # cheap: primitives only
     # Arm mass per the fact sheet (~4.98 kg, hand included in J5).
     assert m.body_subtreemass[m.body("RARM_JOINT0_Link").id] == pytest.approx(4.98, abs=0.01)
@@ -439,3 +443,27 @@ def test_one_large_ik_step_does_not_slow_the_whole_cartesian_line():
     prof = _plan_profile(path, np.full(6, 1.0), np.full(6, 2.0), [(tool_len * path.stretch, v_tool, 1.0)])
     seg_s = np.diff(path.spline.x)
     assert np.max(tool_len / 30 / seg_s) * prof.V <= v_tool + 1e-9
+
+
+def test_the_two_arms_collide_with_each_other_and_the_right_wrist_feels_it():
+    # A hand-over must not let one hand pass through the other: the arms' geoms touch (ARM_CONTACT_BIT), and the
+    # contact loads the right wrist's sensor, which the regrasp's guards read.
+    sim, robot = _robot()
+    assert robot.right.move_tool(Pose(np.array([0.35, -0.06, 0.05]), TOOL_DOWN), linear=False).completed
+    assert robot.left.move_tool(Pose(np.array([0.35, 0.14, 0.05]), TOOL_DOWN), linear=False).completed
+    robot.hold(0.3)
+    f0 = sim.data.sensor("rwrist_force").data.copy()
+    assert sim.data.ncon == 0  # 20 cm apart: no contact
+
+    def arm_pairs() -> set[tuple[str, str]]:
+        m, d = sim.model, sim.data
+        names = {tuple(sorted((m.geom(c.geom1).name[:1], m.geom(c.geom2).name[:1]))) for c in d.contact[: d.ncon]}
+        return names
+
+    # the hands are 110 mm wide along the jaw axis (world y here): 80 mm apart they overlap by 30 mm
+    robot.left.move_tool(Pose(np.array([0.35, 0.02, 0.05]), TOOL_DOWN), speed_scale=0.3)
+    robot.hold(0.2)
+    assert ("L", "R") in arm_pairs()
+    assert np.linalg.norm(sim.data.sensor("rwrist_force").data - f0) > 5.0
+    d_hands = np.linalg.norm(sim.data.site("rtcp").xpos - sim.data.site("ltcp").xpos)
+    assert d_hands > 0.10  # pushed apart, not through: 110 mm hands keep their centres >= ~110 mm apart

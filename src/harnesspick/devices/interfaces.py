@@ -31,9 +31,10 @@ class Pose:
 class WrenchSample:
     """One force/torque sample: time (s), force (N) and torque (N m) in the sensor frame.
 
-    ``rotation`` (optional): the sensor frame's orientation in the base frame when the sample was taken (3x3), for
-    gravity compensation of a tilted hand. The simulation stamps it; a real backend can stamp it with the forward
-    kinematics of the joint state read with the sample, or leave it None.
+    ``rotation`` (optional): the orientation in the base frame (3x3) of the frame force and torque are expressed
+    in: the sensor frame when the sample was taken, for gravity compensation of a tilted hand (the simulation stamps
+    it; a real backend can stamp it with the forward kinematics of the joint state read with the sample, or leave it
+    None), or, for a gravity-compensated sensor's output, the sensor frame at its tare.
     """
 
     t: float

@@ -326,7 +326,8 @@ class ClosedLoop:
         assert d.support is not None and d.support_gripper is not None
         lift_pos = np.array([*c.poses.lift_xy, c.poses.lift_height])
         log = a.record(regrasp(d.main, d.main_gripper, d.support, d.support_gripper, d.ft, rc.handover,
-                               support_below=rc.support_below, support_approach=rc.support_approach, pull=rc.pull,
+                               support_below=rc.support_below, support_approach=rc.support_approach,
+                               support_depth=rc.support_depth, pull=rc.pull, close_on_contact=rc.close_on_contact,
                                main_backoff=rc.main_backoff, main_below=rc.main_below, speed=rc.speed,
                                settle=rc.torque_settle, window=rc.torque_window, min_width=rc.min_width,
                                support_min_width=rc.support_min_width, contact_force=rc.contact_force,

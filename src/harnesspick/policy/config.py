@@ -78,14 +78,23 @@ class RegraspConfig(_Model):
     torque_window: float = Field(0.5, gt=0, description="averaging window of the wrist torque (s)")
     support_below: float = Field(0.12, gt=0, description="support grasp this far below the main TCP")
     support_approach: float = Field(0.14, gt=0, description="support comes in along -y from this far")
-    pull: float = Field(0.08, ge=0, description="support pulls the harness up by this much")
+    support_depth: float = Field(
+        0.09, ge=0, description="the support's sweep ends this far past the main TCP along its approach (-y)"
+    )
+    pull: float = Field(
+        0.14, ge=0, description="support pulls the harness up by this much (the main then regrasps above the bin wall)"
+    )
     main_backoff: float = Field(0.10, gt=0, description="main arm backs off along -x by this much")
     main_below: float = Field(0.10, gt=0, description="main regrasps this far below the support TCP")
     contact_force: float = Field(
-        3.0, gt=0, description="a guarded approach backs out when the main wrist force changes by this much (N)"
+        3.0, gt=0, description="a guarded approach stops when the main wrist force changes by this much (N)"
     )
     search: tuple[float, ...] = Field(
-        (0.0, 0.02, -0.02), min_length=1, description="jaw-axis offsets (m) tried in turn by the guarded approaches"
+        (0.0, -0.035, 0.035), min_length=1,
+        description="jaw-axis offsets (m) tried in turn by the guarded approaches",
+    )
+    close_on_contact: bool = Field(
+        True, description="a guarded approach that meets the cable closes there (False: backs out, next offset)"
     )
     approach_speed: float = Field(0.1, gt=0, le=1, description="speed scale of the guarded approaches")
     speed: float = Field(0.5, gt=0, le=1)

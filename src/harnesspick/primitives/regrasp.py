@@ -61,25 +61,42 @@ SUPPORT_HORIZONTAL = tool_frame((0, -1, 0), (0, 0, 1))
 TOOL_DOWN = tool_frame((0, 0, -1), (1, 0, 0))
 
 
-def _torque(arm: Arm, ft: ForceTorqueSensor, settle: float, window: float) -> np.ndarray:
-    return np.mean([x.torque for x in still_samples(arm, ft, settle, window)], axis=0)
+def _rotation(q: Sequence[float]) -> np.ndarray:
+    return Rotation.from_quat(np.roll(np.asarray(q, float), -1)).as_matrix()
+
+
+def still_wrench(arm: Arm, ft: ForceTorqueSensor, settle: float, window: float) -> tuple[np.ndarray, np.ndarray]:
+    """Mean wrist (force, torque) while holding still, in the base frame, torque about the sensor origin.
+
+    A sample's ``rotation`` says which frame it is expressed in (a gravity-compensated sensor reports in its tare
+    frame); without one it is the sensor frame now, whose orientation is the tool's.
+    """
+    samples = still_samples(arm, ft, settle, window)
+    r_tool = _rotation(arm.tool_pose().quaternion)
+    fs, ms = [], []
+    for x in samples:
+        r = r_tool if getattr(x, "rotation", None) is None else np.asarray(x.rotation, float).reshape(3, 3)
+        fs.append(r @ np.asarray(x.force, float))
+        ms.append(r @ np.asarray(x.torque, float))
+    return np.mean(fs, axis=0), np.mean(ms, axis=0)
 
 
 def regrasp(
     main: Arm, main_gripper: Gripper, support: Arm, support_gripper: Gripper, ft: ForceTorqueSensor,
     handover: Sequence[float] = (0.40, -0.25, 0.20), *, support_below: float = 0.12, support_approach: float = 0.14,
-    support_depth: float = 0.02, tip_offset: float = 0.015, main_depth: float = 0.02,
-    pull: float = 0.08, main_backoff: float = 0.10, main_below: float = 0.10, speed: float = 0.5,
+    support_depth: float = 0.09, tip_offset: float = 0.015, main_depth: float = 0.02,
+    pull: float = 0.14, main_backoff: float = 0.10, main_below: float = 0.10, speed: float = 0.5,
     settle: float = 0.6, window: float = 0.5, metric: str = "mz", min_width: float = 0.002,
-    support_min_width: float = 0.0005, contact_force: float = 3.0, search: Sequence[float] = (0.0, 0.02, -0.02),
-    approach_speed: float = 0.1,
+    support_min_width: float = 0.0005, contact_force: float = 3.0, search: Sequence[float] = (0.0, -0.035, 0.035),
+    approach_speed: float = 0.1, close_on_contact: bool = True,
     end_pose: Pose | None = None, f_max: float = 25.0,
     main_via: Sequence[float] | None = MAIN_VIA, support_via: Sequence[float] | None = SUPPORT_VIA,
 ) -> PrimitiveLog:
     """Dual-arm regrasp; returns a log whose ``ok`` says whether the main gripper holds something new."""
     params = {"handover": [float(x) for x in handover], "support_below": support_below, "pull": pull,
               "main_backoff": main_backoff, "main_below": main_below, "metric": metric, "speed": speed,
-              "contact_force": contact_force, "search": [float(x) for x in search], "approach_speed": approach_speed}
+              "contact_force": contact_force, "search": [float(x) for x in search], "approach_speed": approach_speed,
+              "close_on_contact": close_on_contact}
     log = PrimitiveLog("regrasp", params)
     guard = ForceGuard(ft, None, f_max).begin()
     support_home = np.asarray(support.joint_positions(), float)
@@ -122,11 +139,14 @@ def regrasp(
                 continue
             contact = ContactGuard(ft, contact_force)
             if not go(arm, grasp_at(off), q, f"{label} in", True, contact):
-                tries.append(f"{tag}: " + (contact.reason if contact.hit else "cannot move in"))
                 if guard.safety:
+                    tries.append(f"{tag}: safety")
                     break
-                go(arm, pre, q, f"{label} backs out", True)
-                continue
+                if not (contact.hit and close_on_contact):
+                    tries.append(f"{tag}: " + (contact.reason if contact.hit else "cannot move in"))
+                    go(arm, pre, q, f"{label} backs out", True)
+                    continue
+                steps.append(f"{label} met the cable ({contact.reason}): closing there")
             gripper.close()
             if gripper.width() >= min_w:
                 return True, off, tries
@@ -155,7 +175,11 @@ def regrasp(
     if not reached:
         return fail("main arm cannot reach the hand-over pose" if not guard.safety else f"safety: {guard.reason}")
     # 2. which side hangs straight: torque, roll by pi, torque
-    m_a = _torque(main, ft, settle, window)
+    def tool_torque() -> np.ndarray:
+        """The held load's torque in the tool frame now (z = approach), whatever frame the sensor reports in."""
+        return _rotation(main.tool_pose().quaternion).T @ still_wrench(main, ft, settle, window)[1]
+
+    m_a = tool_torque()
     q = np.asarray(main.joint_positions(), float)
     lo, hi = (np.asarray(x, float) for x in main.joint_limits())
     flip = q.copy()
@@ -166,7 +190,7 @@ def regrasp(
     log.motions.append(res)
     if not res.completed:
         return fail(f"pi flip failed: {res.reason}")
-    m_b = _torque(main, ft, settle, window)
+    m_b = tool_torque()
 
     def score(m: np.ndarray) -> float:
         return float(abs(m[2])) if metric == "mz" else float(np.abs(m).sum())

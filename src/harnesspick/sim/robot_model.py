@@ -25,7 +25,11 @@ y = the jaw closing axis (= +y of ``*ARM_JOINT5_Link``), x = y × z (= +z of ``*
 
 Collision bits (project-wide): harness contype 1 / conaffinity 1; environment 2 / 1; robot 4 / 3. So the robot
 touches harnesses and the environment but never itself; a link held by a grasp constraint gets 8 / 3 (touches
-harnesses and the environment, not the robot). The pedestal is static, so it makes no contacts with
+harnesses and the environment, not the robot). The two arms touch each other: left-arm geoms add bit 16 to their
+contype, right-arm geoms to their conaffinity (``ARM_CONTACT_BIT``), so a hand-over that brings the hands together
+pushes them apart physically (and shows on the right wrist sensor) instead of passing through; an arm still never
+collides with itself or the chest in the physics (the IK's self-collision limit, ``sim.self_collision``, keeps
+those apart). The pedestal is static, so it makes no contacts with
 the (static) floor.
 """
 
@@ -43,6 +47,8 @@ ROBOT_CONAFFINITY = 3
 ENV_CONTYPE = 2
 ENV_CONAFFINITY = 1
 HELD_CONTYPE = 8
+ARM_CONTACT_BIT = 16
+"""Left-arm contype | this and right-arm conaffinity | this: the two arms collide, neither with itself."""
 HELD_CONAFFINITY = 1 | ENV_CONTYPE
 """Collision bits of a cable link while a grasp constraint holds it: it still touches harnesses and the
 environment, but no robot geometry (the constraint stands for the pads' grip; see ``robot.SimGripper``)."""
@@ -244,12 +250,14 @@ def arm_limits(side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 CHEST_LIMITS = (-2.84489, 2.84489, 1.9199)  # FS §1
 
 
-def _robot_geom(body: mujoco.MjsBody, cfg: RobotConfig, name: str | None = None, **kw) -> mujoco.MjsGeom:
+def _robot_geom(
+    body: mujoco.MjsBody, cfg: RobotConfig, name: str | None = None, arm: str | None = None, **kw
+) -> mujoco.MjsGeom:
     g = body.add_geom(**kw)
     if name:
         g.name = name
-    g.contype = ROBOT_CONTYPE
-    g.conaffinity = ROBOT_CONAFFINITY
+    g.contype = ROBOT_CONTYPE | (ARM_CONTACT_BIT if arm == "left" else 0)
+    g.conaffinity = ROBOT_CONAFFINITY | (ARM_CONTACT_BIT if arm == "right" else 0)
     g.condim = 3
     g.friction = [cfg.link_friction, 0.005, 0.0001]
     g.solref = list(cfg.contact_solref)
@@ -304,7 +312,8 @@ def _add_hand(parent: mujoco.MjsBody, side: str, cfg: RobotConfig, spec: mujoco.
         hand.pos = list(FLANGE_IN_J5)
     _set_inertial(hand, cfg.hand_mass, _HAND_BOX_POS, _box_inertia(cfg.hand_mass, _HAND_BOX_HALF))
     hand.gravcomp = 1.0 if cfg.gravity_compensation else 0.0
-    _robot_geom(hand, cfg, f"{HAND_BODY[side]}_body", type=_BOX, pos=list(_HAND_BOX_POS), size=list(_HAND_BOX_HALF))
+    _robot_geom(hand, cfg, f"{HAND_BODY[side]}_body", arm=side, type=_BOX, pos=list(_HAND_BOX_POS),
+                size=list(_HAND_BOX_HALF))
     tcp = hand.add_site()
     tcp.name = TCP_SITE[side]
     tcp.pos = list(TCP_IN_HAND)
@@ -336,7 +345,8 @@ def _add_hand(parent: mujoco.MjsBody, side: str, cfg: RobotConfig, spec: mujoco.
         j.solref_limit = [0.005, 1.0]  # stiff end stops: closing on nothing stops at width ~0
         j.actgravcomp = True
         g = _robot_geom(
-            f, cfg, f"{names[k]}_pad", type=_BOX, pos=[0.0, sign * _FINGER_HALF[1], 0.0], size=list(_FINGER_HALF)
+            f, cfg, f"{names[k]}_pad", arm=side, type=_BOX, pos=[0.0, sign * _FINGER_HALF[1], 0.0],
+            size=list(_FINGER_HALF),
         )
         g.friction = list(cfg.pad_friction)
         g.condim = cfg.pad_condim
@@ -407,9 +417,10 @@ def _add_arm(chest: mujoco.MjsBody, side: str, cfg: RobotConfig, spec: mujoco.Mj
         j.actgravcomp = cfg.gravity_compensation
         kind, pos, size = shapes[i]
         if kind == "capsule":
-            _robot_geom(b, cfg, f"{prefix}_JOINT{i}_geom", type=_CAPSULE, fromto=list(pos), size=[size[0], 0, 0])
+            _robot_geom(b, cfg, f"{prefix}_JOINT{i}_geom", arm=side, type=_CAPSULE, fromto=list(pos),
+                        size=[size[0], 0, 0])
         else:
-            _robot_geom(b, cfg, f"{prefix}_JOINT{i}_geom", type=_BOX, pos=list(pos), size=list(size))
+            _robot_geom(b, cfg, f"{prefix}_JOINT{i}_geom", arm=side, type=_BOX, pos=list(pos), size=list(size))
         _add_servo(spec, j.name, lo, hi, eff, gains)
         parent = b
     j5 = parent
