@@ -452,3 +452,47 @@ def test_the_policy_lifts_to_the_simulated_cells_lift_point():
     assert tuple(lay.main_bin.inner_size) == CFG.poses.main_bin_size
     assert tuple(lay.goal_bin.center) == CFG.poses.goal_bin_center
     assert tuple(lay.goal_bin.inner_size) == CFG.poses.goal_bin_size
+    # the transport pose (chest frame) turned by the chest's yaw lies over the goal bin, 5 cm inside its walls
+    c, s_ = math.cos(CFG.poses.transport_chest_yaw), math.sin(CFG.poses.transport_chest_yaw)
+    x, y, _ = CFG.poses.transport
+    over = np.array([c * x - s_ * y, s_ * x + c * y])
+    half = np.array(lay.goal_bin.inner_size[:2]) / 2 - 0.05
+    assert np.all(np.abs(over - np.array(lay.goal_bin.center[:2])) <= half), over
+
+
+class FakeChest:
+    def __init__(self, w: World):
+        self.w, self.q, self.targets = w, np.zeros(1), []
+
+    def joint_positions(self) -> np.ndarray:
+        return self.q.copy()
+
+    def move_joints(self, target, speed_scale: float = 1.0, monitor=None, duration=None) -> MotionResult:
+        self.targets.append(float(target[0]))
+        self.w.kinds.append("chest")
+        for k in range(1, 21):
+            self.w.step()
+            if monitor is not None and monitor():
+                return MotionResult(False, True, k * DT, "stopped", self.q.copy())
+        self.q = np.asarray(target, float)
+        return MotionResult(True, False, 20 * DT, "", self.q.copy())
+
+
+def test_the_transport_turns_the_chest_and_everything_but_the_put_turns_it_back():
+    # A failed transport (F_z^t above F_fail), then a clean one. The chest turns at the end of each transport; the
+    # re-lift after the failure must start with the chest back at 0 (the lift pose is a chest-0 pose), the put
+    # happens with the chest turned (over the goal bin), and the attempt ends with the chest at 0.
+    w, dev, loop = make({"lift": [ramp(0.0, 0.8)], "transport": [const(1.6), const(0.8)]})
+    dev.chest = FakeChest(w)
+    res = loop.run(dev, [Grasp()])
+    assert res.outcome == "delivered", res.decisions
+    yaw = CFG.poses.transport_chest_yaw
+    assert dev.chest.targets == [yaw, 0.0, yaw, 0.0]
+    n = names(res)
+    first_back = n.index("chest_back")
+    assert n[first_back - 1] == "transport" and "lift" in n[first_back + 1:]
+    assert n.index("put") < len(n) - 1 - n[::-1].index("chest_back")  # the last chest_back comes after the put
+    assert "chest_back" not in n[len(n) - 1 - n[::-1].index("transport"): n.index("put")]
+    turned = [p for p in res.primitives if p.name == "transport"]
+    assert all(p.params["chest_yaw"] == yaw for p in turned)
+    assert not dev.chest.q.any()

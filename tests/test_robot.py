@@ -97,8 +97,10 @@ def test_joint_moves_respect_limits_and_reach_targets():
     arm = robot.right
     rec = _recorder(sim, arm)
     q0 = arm.joint_positions()
+    # (J0 turns the arm away from the body: J0 +0.5 here would put the right wrist into the left forearm, which
+    # the arms' mutual collision now stops)
     targets = [
-        q0 + np.array([0.5, -0.4, 0.6, -0.8, 0.7, 1.5]),
+        q0 + np.array([-0.5, -0.4, 0.6, -0.8, 0.7, 1.5]),
         q0 + np.array([-0.3, 0.2, -0.1, 0.4, -0.5, -1.0]),
         q0,
     ]

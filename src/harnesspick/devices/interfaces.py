@@ -96,6 +96,22 @@ class Arm(Protocol):
 
 
 @runtime_checkable
+class Chest(Protocol):
+    """The torso yaw joint (the NEXTAGE's CHEST_JOINT0): turns both arms about the base z axis. Tool targets stay in
+    the base frame, so an arm's reach turns with it. Moves block until done, stopped by the monitor, or failed."""
+
+    def joint_positions(self) -> np.ndarray: ...
+
+    def move_joints(
+        self,
+        target: Sequence[float],
+        speed_scale: float = 1.0,
+        monitor: Monitor | None = None,
+        duration: float | None = None,
+    ) -> MotionResult: ...
+
+
+@runtime_checkable
 class Gripper(Protocol):
     """A parallel-jaw gripper."""
 

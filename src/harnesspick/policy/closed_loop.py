@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, WrenchSample
+from harnesspick.devices.interfaces import Arm, Chest, ForceTorqueSensor, Gripper, WrenchSample
 from harnesspick.policy.config import PolicyConfig
 from harnesspick.policy.tuning import OnlineTuner
 from harnesspick.primitives.circle import circle, helix_height
@@ -45,6 +45,7 @@ from harnesspick.primitives.transport import (
     put,
     put_back,
     transport,
+    turn_chest,
 )
 from harnesspick.signals.force import InvalidForceError, fz_stays_flat
 
@@ -60,6 +61,8 @@ class Devices:
     ft: ForceTorqueSensor
     support: Arm | None = None
     support_gripper: Gripper | None = None
+    chest: Chest | None = None
+    """The torso yaw joint, for a transport that turns the chest (``CellPoses.transport_chest_yaw``)."""
 
     @classmethod
     def of_cell(cls, cell: Any) -> Devices:
@@ -67,7 +70,7 @@ class Devices:
         gravity-compensated with the hand's mass and centre of mass (``devices.gravity``), so Fz stays the vertical
         load while the lift tilts the hand."""
         r = cell.robot
-        return cls(r.right, r.right_gripper, cell.wrist_ft, r.left, r.left_gripper)
+        return cls(r.right, r.right_gripper, cell.wrist_ft, r.left, r.left_gripper, r.chest)
 
 
 @dataclass
@@ -192,12 +195,21 @@ class _Attempt:
                                        name="retreat"))
         return False
 
+    def chest_back(self) -> None:
+        """Turn the chest back to 0 if a transport turned it (before anything but the put)."""
+        d = self.dev
+        if d.chest is not None and abs(float(np.asarray(d.chest.joint_positions(), float)[0])) > 1e-3:
+            c = self.cfg
+            self.record(turn_chest(d.chest, d.ft, 0.0, None, c.thresholds.f_max, c.loop.chest_speed,
+                                   name="chest_back"))
+
     def finish(self, home: np.ndarray) -> None:
         d = self.dev
         try:
             if d.main_gripper.is_closed() and not self.holding():
                 d.main_gripper.open()
             self.res.primitives.append(go_home(d.main, home))
+            self.chest_back()
         except Exception as e:  # noqa: BLE001 - homing is best effort at the end of an attempt
             self.decide(f"homing failed: {e}")
         self.res.robot_time = self.now() - self.t0
@@ -273,7 +285,8 @@ class ClosedLoop:
                 a.decide(f"lift not stopped, Fz not flat ({flat.reason}): no regrasp")
             if c.spin.enabled:
                 a.record(spin(d.main, d.ft, c.spin.theta5, c.spin.omega, c.spin.n))
-            tr = a.record(transport(d.main, d.ft, p.transport, self.tuner.f_stop, th.f_max, lc.transport_speed))
+            tr = a.record(transport(d.main, d.ft, p.transport, self.tuner.f_stop, th.f_max, lc.transport_speed,
+                                    d.chest, p.transport_chest_yaw, lc.chest_speed))
             r.n_transport += 1
             tr_stopped = bool(tr.params.get("stopped"))
             fz_t, fz_sd = measure_fz(d.main, d.ft, lc.settle, lc.fz_window)
@@ -291,10 +304,12 @@ class ClosedLoop:
                 return
             if not held or fz_t < th.empty_fz:
                 d.main_gripper.open()
+                a.chest_back()
                 raise _End("dropped", f"nothing left in the gripper after transport {r.n_transport} "
                                       f"(F_z^t {fz_t:.3f} N, width {d.main_gripper.width() * 1000:.1f} mm)")
             why = (f"stopped ({tr.message})" if tr_stopped else f"F_z^t {fz_t:.3f} N >= F_fail {self.tuner.f_fail:.3f}")
             a.decide(f"transport {r.n_transport} failed: {why}")
+            a.chest_back()
             if r.n_transport >= lc.max_transports:
                 a.record(put_back(d.main, d.main_gripper, d.ft, (*p.lift_xy, p.safe_height), p.put_back_height,
                                   th.f_max))
@@ -382,7 +397,8 @@ class OpenLoop:
                 a.record(circle(dev.main, dev.ft, act, scale_xy=c.circle.scale_xy, rise=c.circle.rise,
                                 speed=c.circle.speed, theta5=c.spin.theta5, omega=c.spin.omega, f_max=th.f_max))
                 a.res.n_circle += 1
-            a.record(transport(dev.main, dev.ft, p.transport, None, th.f_max, lc.transport_speed))
+            a.record(transport(dev.main, dev.ft, p.transport, None, th.f_max, lc.transport_speed, dev.chest,
+                               p.transport_chest_yaw, lc.chest_speed))
             a.res.n_transport = 1
             fz_t, _ = measure_fz(dev.main, dev.ft, lc.settle, lc.fz_window)
             a.res.fz_t.append(fz_t)

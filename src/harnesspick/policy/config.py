@@ -127,8 +127,8 @@ class CellPoses(_Model):
 
     main_bin_center: Vec3 = (0.30, -0.08, -0.20)
     main_bin_size: Vec3 = (0.30, 0.56, 0.18)
-    goal_bin_center: Vec3 = (0.12, -0.60, -0.30)
-    goal_bin_size: Vec3 = (0.40, 0.36, 0.12)
+    goal_bin_center: Vec3 = (-0.27, -0.53, -0.30)
+    goal_bin_size: Vec3 = (0.50, 0.36, 0.12)
     safe_clearance: float = Field(0.10, description="approach height above the main bin rim")
     wall_clearance: float = Field(
         0.05, gt=0,
@@ -163,6 +163,14 @@ class CellPoses(_Model):
         " over the centre), the tail of a harness held near its end stayed draped over the main bin's wall and landed"
         " between the bins",
     )
+    transport_chest_yaw: float = Field(
+        -math.pi / 4, ge=-math.pi / 2, le=math.pi / 2,
+        description="chest yaw (rad) at the end of Transport: the arm reaches ``transport`` (chest frame), then the"
+        " chest turns by this, carrying the TCP to Rz(yaw) transport = (-0.37, -0.54, 0.20) over the goal bin, 0.58 m"
+        " from the main bin's nearest rim. With the chest fixed (0), the goal bin could stand only 6 cm from the main"
+        " bin (the arm reaches nothing further out), and a harness held off-centre kept its tail draped over the main"
+        " bin's wall: the dominant failure of every method (docs/closed-loop.md). 0 = no chest turn",
+    )
     put_height: float = Field(
         -0.10,
         description="TCP z where the harness is released: 8 cm above the goal bin rim, so a hanging harness is lowered"
@@ -190,6 +198,9 @@ class LoopConfig(_Model):
     lift_speed: float = Field(0.25, gt=0, le=1, description="speed scale of the first lift (original: 5 s)")
     relift_speed: float = Field(0.4, gt=0, le=1, description="re-lift back above the bin")
     transport_speed: float = Field(0.4, gt=0, le=1)
+    chest_speed: float = Field(
+        0.3, gt=0, le=1, description="speed scale of the transport's chest turn (0.3: 0.58 rad/s peak, 45 deg in ~2 s)"
+    )
     settle: float = Field(0.8, ge=0, description="hold before reading F_z^t at the goal (s)")
     fz_window: float = Field(0.5, gt=0, description="F_z^t = mean Fz over this window (original: 10 samples)")
     max_grasp_candidates: int = Field(5, ge=1, description="grasp candidates tried in rank order")

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose
+from harnesspick.devices.interfaces import Arm, Chest, ForceTorqueSensor, Gripper, Pose
 from harnesspick.primitives.guards import ForceGuard
 from harnesspick.primitives.orientation import level, roll_about_tool, tilt_forward
 from harnesspick.primitives.pick import PrimitiveLog, hold_still, still_samples
@@ -96,14 +96,55 @@ def measure_fz(arm: Arm, ft: ForceTorqueSensor, settle: float = 0.8, window: flo
     return float(np.mean(fz)), float(np.std(fz))
 
 
+def turn_chest(
+    chest: Chest, ft: ForceTorqueSensor, yaw: float, f_stop: float | None, f_max: float, speed_scale: float = 0.3,
+    name: str = "chest_turn",
+) -> PrimitiveLog:
+    """Turn the chest to ``yaw`` (rad) while watching the wrist force, as :func:`monitored_move` does."""
+    guard = ForceGuard(ft, f_stop, f_max).begin()
+    start = float(np.asarray(chest.joint_positions(), float)[0])
+    log = PrimitiveLog(name, {"yaw": float(yaw), "from": start, "f_stop": f_stop, "f_max": f_max,
+                              "speed_scale": speed_scale})
+    res = chest.move_joints([float(yaw)], speed_scale=speed_scale, monitor=guard)
+    log.motions.append(res)
+    log.forces = guard.samples()
+    log.params.update({"stopped": guard.stopped, "peak_fz": float(guard.peak_fz),
+                       "peak_force": float(guard.peak_force)})
+    if guard.safety:
+        log.ok, log.message = False, f"safety abort: {guard.reason}"
+    elif guard.stopped:
+        log.message = f"stopped: {guard.reason}"
+    elif not res.completed:
+        log.ok, log.message = False, f"{name} failed: {res.reason}"
+    else:
+        log.message = "done"
+    return log
+
+
 def transport(
     arm: Arm, ft: ForceTorqueSensor, goal: Sequence[float], f_stop: float | None, f_max: float,
-    speed_scale: float = 0.4,
+    speed_scale: float = 0.4, chest: Chest | None = None, chest_yaw: float = 0.0, chest_speed: float = 0.3,
 ) -> PrimitiveLog:
     """Carry the held harness to the TCP position ``goal`` above the goal bin, stopping when Fz > F_stop. The tool
-    ends pointing down (any lift tilt removed), so the harness is lowered straight into the bin."""
+    ends pointing down (any lift tilt removed), so the harness is lowered straight into the bin.
+
+    With a ``chest`` and a ``chest_yaw`` != 0 the arm first moves to ``goal`` (base frame, chest where it is), then the
+    chest turns to ``chest_yaw`` under the same thresholds, carrying the hand on an arc about the base z axis to a
+    goal bin further from the main bin than the arm alone reaches (the harness's tail is pulled clear of the main
+    bin's wall). Whatever follows, except the put, turns it back (:func:`turn_chest` to 0).
+    """
     q = level(arm.tool_pose().quaternion)
-    return monitored_move(arm, ft, goal, f_stop, f_max, speed_scale, name="transport", free_yaw=True, quaternion=q)
+    log = monitored_move(arm, ft, goal, f_stop, f_max, speed_scale, name="transport", free_yaw=True, quaternion=q)
+    if chest is None or chest_yaw == 0.0 or not log.ok or log.params["stopped"]:
+        return log
+    turn = turn_chest(chest, ft, chest_yaw, f_stop, f_max, chest_speed)
+    log.motions += turn.motions
+    log.forces += turn.forces
+    log.params.update({"chest_yaw": float(chest_yaw), "stopped": turn.params["stopped"],
+                       "peak_fz": max(log.params["peak_fz"], turn.params["peak_fz"]),
+                       "peak_force": max(log.params["peak_force"], turn.params["peak_force"])})
+    log.ok, log.message = turn.ok, turn.message if turn.message != "done" else "done"
+    return log
 
 
 def put(

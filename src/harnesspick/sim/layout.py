@@ -50,10 +50,13 @@ class CellLayout(BaseModel):
     model_config = ConfigDict(extra="forbid")
     robot_base: tuple[float, float, float] = (0.0, 0.0, 0.97)
     main_bin: BinConfig = BinConfig(center=(0.30, -0.08, -0.20), inner_size=(0.30, 0.56, 0.18))
-    goal_bin: BinConfig = BinConfig(center=(0.12, -0.60, -0.30), inner_size=(0.40, 0.36, 0.12))
-    """A 40 x 36 cm tote beside the main bin (6 cm gap), where the right arm reaches tool-down from 0.40 m down to
-    the release height. Measured: into a 28 x 28 cm bin, a curly 0.74 m harness lowered from the centre draped over
-    the wall between the bins (its set shape sticks out 10-20 cm sideways from the gripper)."""
+    goal_bin: BinConfig = BinConfig(center=(-0.27, -0.53, -0.30), inner_size=(0.50, 0.36, 0.12))
+    """A 50 x 36 cm tote at the robot's right, beside its pedestal (4.6 cm gap) and 15 cm behind the main bin: the
+    right arm reaches it tool down with the chest turned by -45 deg (the policy's ``transport_chest_yaw``; the TCP
+    over it, (-0.37, -0.54), is the chest-0 pose (0.12, -0.64, 0.20) turned). It is long in x because the harness's
+    tail trails toward the main bin along the chest's arc: in a 40 x 36 cm tote centred under the TCP, a tail lay
+    over its +x wall at the release and the harness fell outside (Lift-G, seed 0). With the chest fixed the goal bin
+    stood beside the main bin with a 6 cm gap, where tails of off-centre grasps draped over the walls."""
     camera: CameraConfig = CameraConfig()
     lift_point: tuple[float, float, float] = Field(
         (0.42, -0.15, 0.35),

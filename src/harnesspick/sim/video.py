@@ -18,7 +18,7 @@ class VideoRecorder:
 
     def __init__(
         self, sim: Simulation, path: str | Path, *, fps: float = 15.0, size: tuple[int, int] = (640, 480),
-        lookat: tuple[float, float, float] = (0.35, -0.25, 1.05), distance: float = 1.5, azimuth: float = 150.0,
+        lookat: tuple[float, float, float] = (0.0, -0.28, 0.95), distance: float = 1.9, azimuth: float = 150.0,
         elevation: float = -30.0,
     ):
         if fps <= 0:
