@@ -91,6 +91,25 @@ def test_swing_reaches_its_angles_within_the_speed_limits_and_logs_clamps(cache)
     cell.close()
 
 
+def test_lift_reaches_the_lift_pose_when_the_via_height_is_out_of_reach_straight_up(cache):
+    # Seen in a 15-medium bin (seed 6): FGE's grasp at (0.28, -0.30) near the bin floor, at a yaw whose tool-down
+    # pose at the safe height is 7.5 mm beyond the IK's hand-clearance limit from below. The lift then rises to a
+    # lower via height, still above the rim, and goes on to the tilted lift pose.
+    cell = SimCell.create("medium", n=1, seed=0, cache_dir=cache)
+    arm, safe = cell.robot.right, safe_height(cell)
+    q = np.array([0.0, -0.556, 0.831, 0.0])  # the TCP orientation of that grasp
+    for z in (safe, -0.05, -0.174):
+        assert arm.move_tool(Pose(np.array([0.282, -0.295, z]), q), speed_scale=0.5).completed
+    straight = arm.move_tool(Pose(np.array([0.282, -0.295, safe]), q), speed_scale=0.25)
+    assert not straight.completed and "IK" in straight.reason  # the case: straight up to the safe height fails
+    up = lift_monitored(arm, cell.wrist_ft, LIFT[2], None, 25.0, via_height=safe, then=LIFT, tilt=TILT)
+    assert up.ok, up.message
+    assert np.allclose(arm.tool_pose().position, LIFT, atol=3e-3)
+    rim = cell.cfg.layout.main_bin.center[2] + cell.cfg.layout.main_bin.inner_size[2]
+    assert rim + 0.03 < up.params["via"][2] < safe
+    cell.close()
+
+
 # One seeded case per preset, grasped two links / one link from an end. The regrasp is a blind, force-guided search
 # and does not succeed every time: bench/bench_regrasp.py measures the rate over seeds and starting links
 # (docs/closed-loop.md); these cases pin down that the mechanism works end to end on each harness.

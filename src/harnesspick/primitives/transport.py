@@ -68,17 +68,25 @@ def monitored_move(
 def lift_monitored(
     arm: Arm, ft: ForceTorqueSensor, height: float, f_stop: float | None, f_max: float, speed_scale: float = 0.25,
     via_height: float | None = None, then: Sequence[float] | None = None, tilt: float = 0.0,
+    via_drop: Sequence[float] = (0.03, 0.06),
 ) -> PrimitiveLog:
     """Algorithm 1's "Lift with force monitoring": straight up to z = ``height``, stopping when Fz > F_stop.
 
-    With ``via_height`` and ``then``: straight up to ``via_height`` (clear of the bin; reachable, since the grasp
-    approached from there), then to the TCP position ``then`` with the tool tilted by ``tilt`` (rad, see
-    :func:`tilt_forward`) -- both under the same monitor, one force stream.
+    With ``via_height`` and ``then``: straight up to ``via_height`` (clear of the bin), then to the TCP position
+    ``then`` with the tool tilted by ``tilt`` (rad, see :func:`tilt_forward`) -- both under the same monitor, one
+    force stream. Where the arm cannot reach ``via_height`` straight up it tries ``via_height`` minus each of
+    ``via_drop`` in turn (the grasp's approach came down from above at its own yaw; the lift keeps the grasp's).
     """
     p = np.asarray(arm.tool_pose().position, float)
     if via_height is None or then is None:
         return monitored_move(arm, ft, (p[0], p[1], height), f_stop, f_max, speed_scale, name="lift")
-    first = monitored_move(arm, ft, (p[0], p[1], max(via_height, p[2])), f_stop, f_max, speed_scale, name="lift")
+    # Tool down, the IK's hand-clearance limit can leave the via height just out of reach for some grasp yaws (seen:
+    # 7.5 mm short at (0.28, -0.30)); then the lift rises as far as ``via_drop`` lower, still above the bin rim.
+    for via in (max(via_height - d, p[2]) for d in (0.0, *via_drop)):
+        first = monitored_move(arm, ft, (p[0], p[1], via), f_stop, f_max, speed_scale, name="lift")
+        out_of_reach = "IK" in first.message or "self-collision" in first.message
+        if first.ok or first.params.get("stopped") or not out_of_reach:
+            break
     if not first.ok or first.params.get("stopped"):
         return first
     q = tilt_forward(arm.tool_pose().quaternion, tilt) if tilt else None
@@ -86,7 +94,7 @@ def lift_monitored(
     second.motions = first.motions + second.motions
     second.forces = first.forces + [s for s in second.forces if not first.forces or s.t > first.forces[-1].t]
     second.params["from"] = first.params["from"]
-    second.params["via"] = [float(p[0]), float(p[1]), float(max(via_height, p[2]))]
+    second.params["via"] = [float(p[0]), float(p[1]), float(via)]
     return second
 
 
