@@ -22,6 +22,23 @@ def _unreachable(res) -> bool:
     return not res.completed and not res.stopped_by_monitor and ("IK" in res.reason or "self-collision" in res.reason)
 
 
+def _guarded_log(log: PrimitiveLog, guard: ForceGuard, res, name: str) -> PrimitiveLog:
+    """Fill a guarded motion's log: its motion, forces, stop/peak figures and outcome message."""
+    log.motions.append(res)
+    log.forces = guard.samples()
+    log.params.update({"stopped": guard.stopped, "peak_fz": float(guard.peak_fz),
+                       "peak_force": float(guard.peak_force)})
+    if guard.safety:
+        log.ok, log.message = False, f"safety abort: {guard.reason}"
+    elif guard.stopped:
+        log.message = f"stopped: {guard.reason}"
+    elif not res.completed:
+        log.ok, log.message = False, f"{name} failed: {res.reason}"
+    else:
+        log.message = "done"
+    return log
+
+
 def monitored_move(
     arm: Arm, ft: ForceTorqueSensor, position: Sequence[float], f_stop: float | None, f_max: float,
     speed_scale: float = 0.4, name: str = "move", linear: bool = True, quaternion: np.ndarray | None = None,
@@ -50,19 +67,7 @@ def monitored_move(
         rolled = Pose(target.position, roll_about_tool(target.quaternion, angle))
         res = arm.move_tool(rolled, speed_scale=speed_scale, monitor=guard, linear=False)
         log.params["rolled"] = float(angle)
-    log.motions.append(res)
-    log.forces = guard.samples()
-    log.params.update({"stopped": guard.stopped, "peak_fz": float(guard.peak_fz),
-                       "peak_force": float(guard.peak_force)})
-    if guard.safety:
-        log.ok, log.message = False, f"safety abort: {guard.reason}"
-    elif guard.stopped:
-        log.message = f"stopped: {guard.reason}"
-    elif not res.completed:
-        log.ok, log.message = False, f"{name} failed: {res.reason}"
-    else:
-        log.message = "done"
-    return log
+    return _guarded_log(log, guard, res, name)
 
 
 def lift_monitored(
@@ -114,19 +119,7 @@ def turn_chest(
     log = PrimitiveLog(name, {"yaw": float(yaw), "from": start, "f_stop": f_stop, "f_max": f_max,
                               "speed_scale": speed_scale})
     res = chest.move_joints([float(yaw)], speed_scale=speed_scale, monitor=guard)
-    log.motions.append(res)
-    log.forces = guard.samples()
-    log.params.update({"stopped": guard.stopped, "peak_fz": float(guard.peak_fz),
-                       "peak_force": float(guard.peak_force)})
-    if guard.safety:
-        log.ok, log.message = False, f"safety abort: {guard.reason}"
-    elif guard.stopped:
-        log.message = f"stopped: {guard.reason}"
-    elif not res.completed:
-        log.ok, log.message = False, f"{name} failed: {res.reason}"
-    else:
-        log.message = "done"
-    return log
+    return _guarded_log(log, guard, res, name)
 
 
 def transport(
@@ -151,7 +144,7 @@ def transport(
     log.params.update({"chest_yaw": float(chest_yaw), "stopped": turn.params["stopped"],
                        "peak_fz": max(log.params["peak_fz"], turn.params["peak_fz"]),
                        "peak_force": max(log.params["peak_force"], turn.params["peak_force"])})
-    log.ok, log.message = turn.ok, turn.message if turn.message != "done" else "done"
+    log.ok, log.message = turn.ok, turn.message
     return log
 
 
