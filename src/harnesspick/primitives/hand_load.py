@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from harnesspick.devices.gravity import HandLoad, identify_hand_load
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Pose
+from harnesspick.primitives.orientation import as_rotation, as_wxyz
 from harnesspick.primitives.pick import hold_still, still_samples
 
 
@@ -23,16 +24,16 @@ def measure_hand_load(
     readings; least squares as :func:`identify_hand_load`. ``ft`` is the wrist sensor itself, not a compensated view.
     The gripper must be empty and free of contacts. The arm ends back at the start orientation."""
     start = arm.tool_pose()
-    r_start = Rotation.from_quat(np.roll(np.asarray(start.quaternion, float), -1))
+    r_start = as_rotation(start.quaternion)
 
     def go(r: Rotation) -> np.ndarray:
-        q = np.roll(r.as_quat(), 1)
+        q = as_wxyz(r)
         res = arm.move_tool(Pose(np.asarray(position, float), q), speed_scale=speed_scale)
         if not res.completed:
             raise RuntimeError(f"hand-load calibration pose unreachable: {res.reason}")
         hold_still(arm, settle)
         q_now = np.asarray(arm.tool_pose().quaternion, float)  # as reached, not as commanded
-        return Rotation.from_quat(np.roll(q_now, -1)).as_matrix()
+        return as_rotation(q_now).as_matrix()
 
     r0 = go(r_start)
     ft.tare()

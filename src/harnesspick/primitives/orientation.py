@@ -8,29 +8,39 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 
+def as_rotation(q) -> Rotation:
+    """The rotation of a (w, x, y, z) quaternion."""
+    return Rotation.from_quat(np.roll(np.asarray(q, float), -1))
+
+
+def as_wxyz(r: Rotation) -> np.ndarray:
+    """The (w, x, y, z) quaternion of a rotation."""
+    return np.roll(r.as_quat(), 1)
+
+
 def roll_about_tool(q: np.ndarray, angle: float) -> np.ndarray:
     """Quaternion (w, x, y, z) rotated by ``angle`` about its own z (approach) axis."""
-    r = Rotation.from_quat(np.roll(np.asarray(q, float), -1)) * Rotation.from_rotvec([0.0, 0.0, angle])
-    return np.roll(r.as_quat(), 1)
+    r = as_rotation(q) * Rotation.from_rotvec([0.0, 0.0, angle])
+    return as_wxyz(r)
 
 
 def level(q: np.ndarray) -> np.ndarray:
     """``q`` (w, x, y, z) turned by the smallest rotation that points its approach axis (tool z) straight down: any
     tilt removed, the yaw kept. It exactly undoes :func:`tilt_forward`."""
-    r = Rotation.from_quat(np.roll(np.asarray(q, float), -1))
+    r = as_rotation(q)
     z = r.as_matrix()[:, 2]
     down = np.array([0.0, 0.0, -1.0])
     axis = np.cross(z, down)
     s, c = float(np.linalg.norm(axis)), float(z @ down)
     if s < 1e-12:
         if c > 0:
-            return np.roll(r.as_quat(), 1)
+            return as_wxyz(r)
         axis, s = r.as_matrix()[:, 0], 1.0  # pointing straight up: turn over about the tool x axis
     turned = Rotation.from_rotvec(axis / s * np.arctan2(s, c)) * r
-    return np.roll(turned.as_quat(), 1)
+    return as_wxyz(turned)
 
 
 def tilt_forward(q: np.ndarray, tilt: float) -> np.ndarray:
     """``level(q)`` tilted by ``tilt`` (rad) about the base y axis, tool tip away from the robot (+x)."""
-    r = Rotation.from_euler("y", -tilt) * Rotation.from_quat(np.roll(level(q), -1))
-    return np.roll(r.as_quat(), 1)
+    r = Rotation.from_euler("y", -tilt) * as_rotation(level(q))
+    return as_wxyz(r)

@@ -37,6 +37,7 @@ from scipy.spatial.transform import Rotation
 
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose
 from harnesspick.primitives.guards import ContactGuard, ForceGuard
+from harnesspick.primitives.orientation import as_rotation, as_wxyz
 from harnesspick.primitives.pick import PrimitiveLog, still_samples
 from harnesspick.primitives.swing import LIMIT_MARGIN
 
@@ -47,7 +48,7 @@ def tool_frame(approach: Sequence[float], x_axis: Sequence[float]) -> np.ndarray
     x = np.asarray(x_axis, float)
     x = x - z * (x @ z)
     x /= np.linalg.norm(x)
-    return np.roll(Rotation.from_matrix(np.column_stack([x, np.cross(z, x), z])).as_quat(), 1)
+    return as_wxyz(Rotation.from_matrix(np.column_stack([x, np.cross(z, x), z])))
 
 
 MAIN_HORIZONTAL = tool_frame((1, 0, 0), (0, 0, 1))
@@ -61,10 +62,6 @@ SUPPORT_HORIZONTAL = tool_frame((0, -1, 0), (0, 0, 1))
 TOOL_DOWN = tool_frame((0, 0, -1), (1, 0, 0))
 
 
-def _rotation(q: Sequence[float]) -> np.ndarray:
-    return Rotation.from_quat(np.roll(np.asarray(q, float), -1)).as_matrix()
-
-
 def still_wrench(arm: Arm, ft: ForceTorqueSensor, settle: float, window: float) -> tuple[np.ndarray, np.ndarray]:
     """Mean wrist (force, torque) while holding still, in the base frame, torque about the sensor origin.
 
@@ -72,10 +69,10 @@ def still_wrench(arm: Arm, ft: ForceTorqueSensor, settle: float, window: float) 
     frame); without one it is the sensor frame now, whose orientation is the tool's.
     """
     samples = still_samples(arm, ft, settle, window)
-    r_tool = _rotation(arm.tool_pose().quaternion)
+    r_tool = as_rotation(arm.tool_pose().quaternion).as_matrix()
     fs, ms = [], []
     for x in samples:
-        r = r_tool if getattr(x, "rotation", None) is None else np.asarray(x.rotation, float).reshape(3, 3)
+        r = r_tool if x.rotation is None else np.asarray(x.rotation, float).reshape(3, 3)
         fs.append(r @ np.asarray(x.force, float))
         ms.append(r @ np.asarray(x.torque, float))
     return np.mean(fs, axis=0), np.mean(ms, axis=0)
@@ -177,7 +174,7 @@ def regrasp(
     # 2. which side hangs straight: torque, roll by pi, torque
     def tool_torque() -> np.ndarray:
         """The held load's torque in the tool frame now (z = approach), whatever frame the sensor reports in."""
-        return _rotation(main.tool_pose().quaternion).T @ still_wrench(main, ft, settle, window)[1]
+        return as_rotation(main.tool_pose().quaternion).as_matrix().T @ still_wrench(main, ft, settle, window)[1]
 
     m_a = tool_torque()
     q = np.asarray(main.joint_positions(), float)
