@@ -31,6 +31,47 @@ def test_presets_have_nominal_length_and_mass(name, length, mass):
     assert measured_mass(m, 0) == pytest.approx(mass, abs=0.002)
 
 
+def test_fir_tree_clip_has_a_head_at_the_tab_tip_and_the_same_mass(tmp_path):
+    p = tmp_path / "fir.yaml"
+    p.write_text("length: 0.6\nclips: [{at: 0.5, size: [0.004, 0.016, 0.006], mass: 0.004, head: 0.02}]\n")
+    spec = load_harness_spec(p)
+    ms = mujoco.MjSpec()
+    add_harness(ms.worldbody, spec, 0, np.random.default_rng(0), np.zeros(3), np.array([1.0, 0, 0, 0]))
+    m = ms.compile()
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    tab, head = m.geom("h0_clip0"), m.geom("h0_clip0_head")
+    assert m.geom_bodyid[tab.id] == m.geom_bodyid[head.id]
+    assert head.size[0] == pytest.approx(0.01)  # half of 20 mm along the cable
+    # The head sits beyond the tab's tip: cable radius + tab length + half the head's thickness from the axis.
+    axis_pt = d.xpos[m.geom_bodyid[tab.id]]
+    body_x = d.xmat[m.geom_bodyid[tab.id]].reshape(3, 3)[:, 0]
+    radial = d.geom_xpos[head.id] - axis_pt
+    radial -= (radial @ body_x) * body_x
+    assert np.linalg.norm(radial) == pytest.approx(spec.cable.diameter / 2 + 0.016 + 0.003, abs=1e-6)
+    assert measured_mass(m, 0) == pytest.approx(spec.total_mass(), rel=1e-9)
+
+
+@pytest.mark.parametrize("diameter", [0.24, 0.34])
+def test_coiled_rest_shape_is_a_ring_of_the_given_diameter(diameter):
+    """With no random part, the trunk's rest shape is the coil it was shipped in: a flat ring of that diameter."""
+    spec = get_harness_spec("medium").model_copy(update={"rest_curvature": 0.0, "coil_diameter": diameter})
+    ms = mujoco.MjSpec()
+    add_harness(ms.worldbody, spec, 0, np.random.default_rng(0), np.zeros(3), np.array([1.0, 0, 0, 0]))
+    m = ms.compile()
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    pts = np.array([d.xpos[m.body(f"h0_t{k}").id] for k in range(spec.trunk_links())])
+    centred = pts - pts.mean(axis=0)
+    normal = np.linalg.svd(centred)[2][2]
+    assert np.abs(centred @ normal).max() < 1e-6  # flat
+    e1 = centred[0] / np.linalg.norm(centred[0])
+    uv = np.c_[centred @ e1, centred @ np.cross(normal, e1)]
+    cx, cy, c0 = np.linalg.lstsq(np.c_[2 * uv, np.ones(len(uv))], (uv**2).sum(axis=1), rcond=None)[0]
+    # Link origins are chord points of the 5 cm discretisation: the circle through them is within 1 % of the coil.
+    assert np.sqrt(c0 + cx**2 + cy**2) == pytest.approx(diameter / 2, rel=0.01)
+
+
 @pytest.mark.parametrize(
     "text,field",
     [

@@ -48,7 +48,8 @@ class _TruthTracker:
     def __call__(self, name: str, log: PrimitiveLog) -> None:
         self.events.append({"primitive": name, "ok": log.ok, "held": self.cell.held("right"),
                             "slipped": bool(self.cell.robot.right_gripper.slipped),
-                            "locations": list(self.cell.truth.locations())})
+                            "locations": list(self.cell.truth.locations()),
+                            "com_z": [round(float(z), 4) for z in self.cell.truth.coms()[:, 2]]})
 
 
 def classify(

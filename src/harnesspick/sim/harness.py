@@ -8,8 +8,8 @@ length). Joint stiffness k = EI / segment length reproduces the bending stiffnes
 
 Each harness instance has a random *rest shape*: real harnesses come out of packaging with a permanent set
 (kinks, arcs, coils), which is a large part of why they interlock in a bin. The rest shape is a smooth
-random curvature profile in both bending planes; its magnitude is part of the frozen bin calibration
-(``docs/bin-calibration.md``).
+random curvature profile in both bending planes, plus optionally the coil the trunk was shipped in (a ring);
+their sizes are part of the frozen bin calibration (``docs/bin-calibration.md``).
 
 Physical defaults and their sources are listed in ``docs/harness-model.md``.
 """
@@ -65,12 +65,18 @@ class BranchSpec(BaseModel):
 
 
 class ClipSpec(BaseModel):
-    """A rigid clip (fir-tree or band clip) fixed on the trunk; its tab sticks out sideways."""
+    """A rigid clip (fir-tree or band clip) fixed on the trunk; its tab sticks out sideways.
+
+    With ``head`` > 0 the tab ends in a crossbar of that length along the cable, the arrowhead of a fir-tree clip
+    (the forked clips on the real harness in ``shared/data/real/depth/harness_bin_1.png``): a cable that slips
+    between the head and the trunk is hooked.
+    """
 
     model_config = ConfigDict(extra="forbid")
     at: float = Field(..., gt=0.0, lt=1.0, description="position along the trunk (fraction)")
     size: tuple[float, float, float] = Field((0.012, 0.016, 0.006), description="along cable, out, thick (m)")
-    mass: float = Field(0.003, gt=0.0, lt=0.5, description="kg")
+    mass: float = Field(0.003, gt=0.0, lt=0.5, description="kg (tab and head together)")
+    head: float = Field(0.0, ge=0.0, lt=0.1, description="length of the fir-tree head along the cable (m); 0: none")
 
 
 class HarnessSpec(BaseModel):
@@ -86,6 +92,11 @@ class HarnessSpec(BaseModel):
     segment_length: float = Field(0.05, gt=0.005, lt=0.5, description="target capsule link length (m)")
     rest_curvature: float = Field(
         12.0, ge=0.0, lt=100.0, description="RMS curvature of the random rest shape (1/m); calibration"
+    )
+    coil_diameter: float = Field(
+        0.0, ge=0.0, lt=5.0,
+        description="diameter of the coil the trunk keeps from being shipped coiled (m), a permanent set added to the"
+        " random rest shape; 0: none; calibration",
     )
 
     def trunk_links(self) -> int:
@@ -195,8 +206,13 @@ class _ChainBuilder:
         cable: CableSpec,
         tag: str,
         first_jointed: bool,
+        coil: bool = False,
     ) -> list[mujoco.MjsBody]:
-        """A chain of capsules starting at ``pos`` in ``parent``, heading along the local +x of ``quat``."""
+        """A chain of capsules starting at ``pos`` in ``parent``, heading along the local +x of ``quat``.
+
+        With ``coil`` the rest shape also carries the spec's coil: a constant curvature 2 / ``coil_diameter`` in the
+        first bending plane (a flat ring when there is no random part; the random part lifts it out of plane).
+        """
         n = max(2, round(length / self.spec.segment_length))
         seg = length / n
         r = cable.diameter / 2
@@ -205,6 +221,8 @@ class _ChainBuilder:
         corr = max(1.5, 0.12 / seg)  # curvature correlation length about 12 cm
         kappa_y = _smooth_profile(self.rng, n, self.spec.rest_curvature, corr)
         kappa_z = _smooth_profile(self.rng, n, self.spec.rest_curvature, corr)
+        if coil and self.spec.coil_diameter > 0:
+            kappa_y = kappa_y + 2.0 / self.spec.coil_diameter
         bodies = []
         body = parent
         for i in range(n):
@@ -270,7 +288,8 @@ def add_harness(
     cb = _ChainBuilder(prefix, rng, spec)
     root = parent.add_body(name=f"{prefix}root", pos=pos, quat=quat)
     root.add_freejoint(name=f"{prefix}free")
-    trunk = cb.chain(root, np.zeros(3), np.array([1.0, 0, 0, 0]), spec.length, spec.cable, "t", first_jointed=False)
+    trunk = cb.chain(root, np.zeros(3), np.array([1.0, 0, 0, 0]), spec.length, spec.cable, "t", first_jointed=False,
+                     coil=True)
     # The root body carries no geometry; its first child is the first trunk link, welded to it.
     n = len(trunk)
     seg = spec.length / n
@@ -281,18 +300,23 @@ def add_harness(
         lx, out, th = clip.size
         ang = rng.uniform(0, 2 * np.pi)
         off = spec.cable.diameter / 2 + out / 2
-        trunk[k].add_geom(
-            name=f"{prefix}clip{j}",
-            type=mujoco.mjtGeom.mjGEOM_BOX,
-            pos=[seg / 2, off * math.cos(ang), off * math.sin(ang)],
-            quat=_axis_quat((1, 0, 0), ang),
-            size=[lx / 2, out / 2, th / 2],
-            mass=clip.mass,
-            friction=[spec.cable.friction, 0.005, 0.0001],
-            contype=HARNESS_CONTYPE,
-            conaffinity=HARNESS_CONAFFINITY,
-            rgba=[0.9, 0.55, 0.1, 1],
-        )
+        radial = np.array([0.0, math.cos(ang), math.sin(ang)])
+        parts = [(f"{prefix}clip{j}", off, [lx / 2, out / 2, th / 2])]
+        if clip.head > 0:  # crossbar at the tab's tip, as thick as the tab
+            parts.append((f"{prefix}clip{j}_head", off + out / 2 + th / 2, [clip.head / 2, th / 2, th / 2]))
+        for name, r, size in parts:
+            trunk[k].add_geom(
+                name=name,
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                pos=np.array([seg / 2, 0.0, 0.0]) + r * radial,
+                quat=_axis_quat((1, 0, 0), ang),
+                size=size,
+                mass=clip.mass / len(parts),
+                friction=[spec.cable.friction, 0.005, 0.0001],
+                contype=HARNESS_CONTYPE,
+                conaffinity=HARNESS_CONAFFINITY,
+                rgba=[0.9, 0.55, 0.1, 1],
+            )
     for j, br in enumerate(spec.branches):
         k = min(n - 1, max(0, int(br.at * n)))
         side = rng.choice([-1.0, 1.0])
