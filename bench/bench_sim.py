@@ -18,7 +18,9 @@ import tempfile
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")  # as harnesspick sets it; mujoco is imported here first
 
+import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from harnesspick.primitives.pick import grasp, lift  # noqa: E402
@@ -26,6 +28,22 @@ from harnesspick.sim.bin_filling import fill_bin  # noqa: E402
 from harnesspick.sim.cell import CellConfig, SimCell  # noqa: E402
 from harnesspick.sim.harness import get_harness_spec  # noqa: E402
 from harnesspick.sim.oracle import grasp_pose_on_link, safe_height, topmost_trunk_link  # noqa: E402
+
+_TIMERS = {"step": "mjTIMER_STEP", "collision": "mjTIMER_POS_COLLISION", "constraint_make": "mjTIMER_POS_MAKE",
+           "solver": "mjTIMER_CONSTRAINT"}
+
+
+def _timers(data) -> dict:
+    """MuJoCo's cumulative (duration s, count) per timer of interest."""
+    return {k: (data.timer[getattr(mujoco.mjtTimer, t)].duration, data.timer[getattr(mujoco.mjtTimer, t)].number)
+            for k, t in _TIMERS.items()}
+
+
+def step_breakdown(before: dict, after: dict) -> dict:
+    """Mean ms per call of each timer between two :func:`_timers` snapshots, plus the rest of the step."""
+    ms = {k: 1e3 * (after[k][0] - before[k][0]) / max(1, after[k][1] - before[k][1]) for k in _TIMERS}
+    ms["other"] = ms["step"] - ms["collision"] - ms["constraint_make"] - ms["solver"]
+    return {k: round(v, 3) for k, v in ms.items()}
 
 
 def manipulate(cell: SimCell) -> dict:
@@ -36,6 +54,7 @@ def manipulate(cell: SimCell) -> dict:
     grasp(arm, cell.robot.right_gripper, ft, grasp_pose_on_link(cell, body), safe_height(cell))
     held = cell.held("right")
     t_sim, t_wall = cell.sim.time, time.perf_counter()
+    timers0 = _timers(cell.sim.data)
     lift(arm, ft, cell.cfg.layout.lift_point, f_stop=1e9, tilt=cell.cfg.layout.lift_tilt)
     t_lift_sim, t_lift_wall = cell.sim.time - t_sim, time.perf_counter() - t_wall
     q0 = arm.joint_positions()
@@ -48,10 +67,12 @@ def manipulate(cell: SimCell) -> dict:
             dur = float(np.max(np.abs(target - arm.joint_positions())) / (np.pi / 2))
             arm.move_joints(target, duration=max(dur, 0.1))
     swing_sim, swing_wall = cell.sim.time - t2s, time.perf_counter() - t2w
+    breakdown = step_breakdown(timers0, _timers(cell.sim.data))
     sim_s = t_lift_sim + swing_sim
     wall = t_lift_wall + swing_wall
     return {"sim_s": sim_s, "wall_s": wall, "rtf": sim_s / wall, "rtf_lift": t_lift_sim / t_lift_wall,
-            "rtf_swing": swing_sim / swing_wall, "held": held, "nv": int(cell.sim.model.nv)}
+            "rtf_swing": swing_sim / swing_wall, "held": held, "nv": int(cell.sim.model.nv),
+            "ms_per_step": breakdown, "ncon": int(cell.sim.data.ncon), "nefc": int(cell.sim.data.nefc)}
 
 
 def main() -> None:
@@ -83,6 +104,10 @@ def main() -> None:
             cell.close()
             print(f"{n} {name}: nv {r['nv']}, lift+swing {r['sim_s']:.1f} s simulated in {r['wall_s']:.1f} s wall: "
                   f"RTF {r['rtf']:.2f} (lift {r['rtf_lift']:.2f}, swing {r['rtf_swing']:.2f}); held {r['held']}")
+            b = r["ms_per_step"]
+            print(f"  per physics step: {b['step']:.2f} ms = collision {b['collision']:.2f} + constraint rows "
+                  f"{b['constraint_make']:.2f} + solver {b['solver']:.2f} + other {b['other']:.2f} "
+                  f"(ncon {r['ncon']}, nefc {r['nefc']} at the end); real time needs {args.timestep * 1e3:.1f} ms")
             out[f"rtf_manip_{name}{n}"] = round(r["rtf"], 3)
     targets = {"rtf_manip_medium40": 1.0, "rtf_manip_long8": 2.0}
     for k, v in targets.items():
