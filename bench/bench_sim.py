@@ -5,7 +5,7 @@ paper's theta0 = (pi/4, pi/3, pi/3), omega = pi/2 rad/s, n = 2) in a settled bin
 harnesses. RTF = simulated seconds / wall seconds over the lift and the swing, one core.
 Targets (issue 2): rtf_manip_medium40 >= 1.0, rtf_manip_long8 >= 2.0, settle_s_medium40 <= 60.
 
-    python bench/bench_sim.py [--quick] [--timestep 0.004] [--iterations 20] [--skip-settle]
+    python bench/bench_sim.py [--quick] [--timestep 0.004] [--iterations 20] [--tree-root middle] [--skip-settle]
 """
 
 from __future__ import annotations
@@ -82,23 +82,30 @@ def main() -> None:
                     help="physics step of the cell while manipulating (s); bins are always settled at 2 ms")
     ap.add_argument("--iterations", type=int, default=30,
                     help="CG iterations of the cell while manipulating; bins are always settled at 30")
+    ap.add_argument("--tree-root", choices=["end", "middle"], default="end",
+                    help="root each harness's kinematic tree at connector A (default) or at its middle link")
     ap.add_argument("--skip-settle", action="store_true", help="settle bins from the cache dir $HARNESSPICK_CACHE "
                     "(or a fresh one) and do not time the fill")
     args = ap.parse_args()
     n_med = 15 if args.quick else 40
+
+    def spec(name: str):
+        return get_harness_spec(name).model_copy(update={"tree_root": args.tree_root})
+
     out = {}
-    print(f"cell timestep {args.timestep * 1000:.0f} ms, CG {args.iterations} iterations; one thread")
+    print(f"cell timestep {args.timestep * 1000:.0f} ms, CG {args.iterations} iterations, harness trees rooted at "
+          f"the {'middle' if args.tree_root == 'middle' else 'end'}; one thread")
     with tempfile.TemporaryDirectory() as tmp:
         cache = os.environ.get("HARNESSPICK_CACHE", tmp) if args.skip_settle else tmp
         if not args.skip_settle:
             t = time.perf_counter()
-            sb = fill_bin(get_harness_spec("medium"), n_med, seed=0, cache_dir=cache)
+            sb = fill_bin(spec("medium"), n_med, seed=0, cache_dir=cache)
             settle = time.perf_counter() - t
             print(f"fill+settle {n_med} medium: {settle:.1f} s wall ({sb.stats['sim_time_s']:.1f} s simulated, "
                   f"{sb.stats['attempts']} pour(s), pile top {sb.stats['pile_top_above_floor_m'] * 100:.0f} cm)")
             out[f"settle_s_medium{n_med}"] = round(settle, 2)
         for name, n in (("medium", n_med), ("long", 8)):
-            cell = SimCell(fill_bin(get_harness_spec(name), n, seed=0, cache_dir=cache),
+            cell = SimCell(fill_bin(spec(name), n, seed=0, cache_dir=cache),
                            CellConfig(timestep=args.timestep, solver_iterations=args.iterations))
             r = manipulate(cell)
             cell.close()

@@ -17,9 +17,10 @@ def cache(tmp_path_factory):
     return tmp_path_factory.mktemp("bins")
 
 
+@pytest.mark.parametrize("root", ["end", "middle"])
 @pytest.mark.parametrize("name,length,mass", [("medium", 0.74, 0.094), ("long", 1.20, 0.143)])
-def test_presets_have_nominal_length_and_mass(name, length, mass):
-    spec = get_harness_spec(name)
+def test_presets_have_nominal_length_and_mass(name, length, mass, root):
+    spec = get_harness_spec(name).model_copy(update={"tree_root": root})
     ms = mujoco.MjSpec()
     add_harness(ms.worldbody, spec, 0, np.random.default_rng(3), np.zeros(3), np.array([1.0, 0, 0, 0]))
     m = ms.compile()
@@ -29,6 +30,33 @@ def test_presets_have_nominal_length_and_mass(name, length, mass):
     assert measured_mass(m, 0) == pytest.approx(spec.total_mass(), rel=1e-9)
     # About as heavy as F_fail = 1 N suggests (paper): 0.08-0.16 kg.
     assert measured_mass(m, 0) == pytest.approx(mass, abs=0.002)
+
+
+def test_a_harness_rooted_at_its_middle_moves_like_one_rooted_at_its_end():
+    """Rooting the kinematic tree at the middle link changes the coordinates, not the mechanism: released from
+    horizontal and hanging from connector A's link, both versions fall through the same shapes."""
+    from harnesspick.sim.layout import physics_options
+
+    shapes = {}
+    for root in ("end", "middle"):
+        spec = get_harness_spec("medium").model_copy(update={"rest_curvature": 0.0, "tree_root": root})
+        n = spec.trunk_links()
+        ms = mujoco.MjSpec()
+        physics_options(ms)
+        ms.default.geom.solref = [0.004, 1.0]
+        # The middle-rooted tree's root sits at its middle link: place it where that link starts in the other.
+        x0 = 0.0 if root == "end" else (n // 2) * spec.length / n
+        add_harness(ms.worldbody, spec, 0, np.random.default_rng(0), np.array([x0, 0, 0.3]), np.array([1.0, 0, 0, 0]))
+        eq = ms.add_equality(type=mujoco.mjtEq.mjEQ_WELD, name1="h0_t0", objtype=mujoco.mjtObj.mjOBJ_BODY)
+        eq.solref = [0.004, 1.0]
+        m = ms.compile()
+        d = mujoco.MjData(m)
+        assert m.nv == 42 and m.nbody == 21  # same joints and bodies
+        sim = Simulation(m, d)
+        sim.step(100)  # 0.2 s: the free end falls about 20 cm
+        shapes[root] = np.array([d.geom_xpos[m.geom(f"h0_t{k}_g").id] for k in range(n)])
+    assert shapes["end"][-1, 2] < 0.15  # it did fall
+    np.testing.assert_allclose(shapes["middle"], shapes["end"], atol=0.005)
 
 
 def test_fir_tree_clip_has_a_head_at_the_tab_tip_and_the_same_mass(tmp_path):
@@ -52,24 +80,27 @@ def test_fir_tree_clip_has_a_head_at_the_tab_tip_and_the_same_mass(tmp_path):
     assert measured_mass(m, 0) == pytest.approx(spec.total_mass(), rel=1e-9)
 
 
+@pytest.mark.parametrize("root", ["end", "middle"])
 @pytest.mark.parametrize("diameter", [0.24, 0.34])
-def test_coiled_rest_shape_is_a_ring_of_the_given_diameter(diameter):
+def test_coiled_rest_shape_is_a_ring_of_the_given_diameter(diameter, root):
     """With no random part, the trunk's rest shape is the coil it was shipped in: a flat ring of that diameter."""
-    spec = get_harness_spec("medium").model_copy(update={"rest_curvature": 0.0, "coil_diameter": diameter})
+    spec = get_harness_spec("medium").model_copy(update={"rest_curvature": 0.0, "coil_diameter": diameter,
+                                                        "tree_root": root})
     ms = mujoco.MjSpec()
     add_harness(ms.worldbody, spec, 0, np.random.default_rng(0), np.zeros(3), np.array([1.0, 0, 0, 0]))
     m = ms.compile()
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
-    pts = np.array([d.xpos[m.body(f"h0_t{k}").id] for k in range(spec.trunk_links())])
+    pts = np.array([d.geom_xpos[m.geom(f"h0_t{k}_g").id] for k in range(spec.trunk_links())])
     centred = pts - pts.mean(axis=0)
     normal = np.linalg.svd(centred)[2][2]
     assert np.abs(centred @ normal).max() < 1e-6  # flat
     e1 = centred[0] / np.linalg.norm(centred[0])
     uv = np.c_[centred @ e1, centred @ np.cross(normal, e1)]
     cx, cy, c0 = np.linalg.lstsq(np.c_[2 * uv, np.ones(len(uv))], (uv**2).sum(axis=1), rcond=None)[0]
-    # Link origins are chord points of the 5 cm discretisation: the circle through them is within 1 % of the coil.
-    assert np.sqrt(c0 + cx**2 + cy**2) == pytest.approx(diameter / 2, rel=0.01)
+    # Each hinge bends by seg / R: the links are sides of a regular polygon, centres at seg / (2 tan(seg / 2R)).
+    r, seg = diameter / 2, spec.length / spec.trunk_links()
+    assert np.sqrt(c0 + cx**2 + cy**2) == pytest.approx(seg / (2 * np.tan(seg / (2 * r))), rel=0.002)
 
 
 @pytest.mark.parametrize(

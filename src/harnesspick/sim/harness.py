@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Literal
 
 import mujoco
 import numpy as np
@@ -92,6 +93,11 @@ class HarnessSpec(BaseModel):
     segment_length: float = Field(0.05, gt=0.005, lt=0.5, description="target capsule link length (m)")
     rest_curvature: float = Field(
         12.0, ge=0.0, lt=100.0, description="RMS curvature of the random rest shape (1/m); calibration"
+    )
+    tree_root: Literal["end", "middle"] = Field(
+        "end",
+        description="where each harness's kinematic tree is rooted: at connector A, or at the trunk's middle link (the"
+        " same links and joints, half the tree depth: cheaper contact Jacobians, docs/simulation.md)",
     )
     coil_diameter: float = Field(
         0.0, ge=0.0, lt=5.0,
@@ -206,12 +212,14 @@ class _ChainBuilder:
         cable: CableSpec,
         tag: str,
         first_jointed: bool,
-        coil: bool = False,
+        coil: float = 0.0,
+        bend_first: bool = False,
     ) -> list[mujoco.MjsBody]:
         """A chain of capsules starting at ``pos`` in ``parent``, heading along the local +x of ``quat``.
 
-        With ``coil`` the rest shape also carries the spec's coil: a constant curvature 2 / ``coil_diameter`` in the
-        first bending plane (a flat ring when there is no random part; the random part lifts it out of plane).
+        With ``coil`` (+1 or -1, the sense) the rest shape also carries the spec's coil: a constant curvature
+        2 / ``coil_diameter`` in the first bending plane (a flat ring when there is no random part; the random part
+        lifts it out of plane). ``bend_first`` gives the first link its rest bend too (a chain continuing another).
         """
         n = max(2, round(length / self.spec.segment_length))
         seg = length / n
@@ -222,12 +230,15 @@ class _ChainBuilder:
         kappa_y = _smooth_profile(self.rng, n, self.spec.rest_curvature, corr)
         kappa_z = _smooth_profile(self.rng, n, self.spec.rest_curvature, corr)
         if coil and self.spec.coil_diameter > 0:
-            kappa_y = kappa_y + 2.0 / self.spec.coil_diameter
+            kappa_y = kappa_y + coil * 2.0 / self.spec.coil_diameter
         bodies = []
         body = parent
         for i in range(n):
             if i == 0:
                 p, q = pos, quat
+                if bend_first:
+                    q = _quat_mul(quat, _quat_mul(_axis_quat((0, 1, 0), kappa_y[0] * seg),
+                                                  _axis_quat((0, 0, 1), kappa_z[0] * seg)))
             else:
                 p = np.array([seg, 0.0, 0.0])
                 q = _quat_mul(_axis_quat((0, 1, 0), kappa_y[i] * seg), _axis_quat((0, 0, 1), kappa_z[i] * seg))
@@ -288,12 +299,28 @@ def add_harness(
     cb = _ChainBuilder(prefix, rng, spec)
     root = parent.add_body(name=f"{prefix}root", pos=pos, quat=quat)
     root.add_freejoint(name=f"{prefix}free")
-    trunk = cb.chain(root, np.zeros(3), np.array([1.0, 0, 0, 0]), spec.length, spec.cable, "t", first_jointed=False,
-                     coil=True)
-    # The root body carries no geometry; its first child is the first trunk link, welded to it.
-    n = len(trunk)
+    n = spec.trunk_links()
     seg = spec.length / n
-    cb.connector(trunk[0], 0.0, spec.connectors[0], "connA", -1.0)
+    identity = np.array([1.0, 0, 0, 0])
+    if spec.tree_root == "end":
+        # The root body carries no geometry; its first child is the first trunk link, welded to it.
+        trunk = cb.chain(root, np.zeros(3), identity, spec.length, spec.cable, "t", first_jointed=False, coil=1.0)
+        cb.connector(trunk[0], 0.0, spec.connectors[0], "connA", -1.0)
+    else:
+        # Rooted at the middle link: links mid..n-1 head toward connector B as above; links mid-1..0 hang from link
+        # mid's A-side end, turned by pi about z so they head toward connector A. Same links, hinges and geoms;
+        # a backward link's origin is its end nearer the middle.
+        mid = n // 2
+        fwd = cb.chain(root, np.zeros(3), identity, (n - mid) * seg, spec.cable, "f", first_jointed=False, coil=1.0)
+        bwd = cb.chain(fwd[0], np.zeros(3), _axis_quat((0, 0, 1), np.pi), mid * seg, spec.cable, "r",
+                       first_jointed=True, coil=1.0, bend_first=True)
+        trunk = list(reversed(bwd)) + fwd
+        for k, b in enumerate(trunk):  # trunk names run from connector A (t0) to B, whatever the tree
+            old = b.name
+            for el in (*b.joints, *b.geoms):
+                el.name = el.name.replace(old, f"{prefix}t{k}")
+            b.name = f"{prefix}t{k}"
+        cb.connector(trunk[0], seg, spec.connectors[0], "connA", +1.0)
     cb.connector(trunk[-1], seg, spec.connectors[1], "connB", +1.0)
     for j, clip in enumerate(spec.clips):
         k = min(n - 1, int(clip.at * n))
@@ -344,12 +371,19 @@ def measured_mass(model: mujoco.MjModel, index: int) -> float:
 
 
 def trunk_length(model: mujoco.MjModel, data: mujoco.MjData, index: int) -> float:
-    """Arc length of the trunk through its link origins plus the last link (m)."""
-    ids = _trunk_ids(model, index)
-    pts = data.xpos[ids]
-    seg = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
-    g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"h{index}_t{len(ids) - 1}_g")
-    return seg + 2 * float(model.geom_size[g, 1])
+    """Arc length of the trunk's capsule centre line, connector A to connector B (m)."""
+    ends = []
+    for k in range(len(_trunk_ids(model, index))):
+        g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"h{index}_t{k}_g")
+        axis, half = data.geom_xmat[g].reshape(3, 3)[:, 2], float(model.geom_size[g, 1])
+        ends.append((data.geom_xpos[g] - half * axis, data.geom_xpos[g] + half * axis))
+    length = 2 * float(model.geom_size[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"h{index}_t0_g"), 1])
+    for (a0, a1), (b0, b1) in zip(ends, ends[1:], strict=False):
+        # Consecutive capsules share an end point; step from the shared end to the next capsule's far end.
+        shared = min((a0, a1), key=lambda p: min(np.linalg.norm(p - b0), np.linalg.norm(p - b1)))
+        far = b1 if np.linalg.norm(shared - b0) < np.linalg.norm(shared - b1) else b0
+        length += float(np.linalg.norm(far - shared))
+    return length
 
 
 def _trunk_ids(model: mujoco.MjModel, index: int) -> list[int]:
