@@ -23,6 +23,8 @@ from typing import Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field
 
+from harnesspick.perception.fge import FGEConfig
+
 Vec3 = tuple[float, float, float]
 
 
@@ -217,6 +219,13 @@ class PolicyConfig(_Model):
     circle: CircleConfig = CircleConfig()
     poses: CellPoses = CellPoses()
     loop: LoopConfig = LoopConfig()
+    fge: FGEConfig = Field(
+        FGEConfig(holes="floor"),
+        description="FGE's parameters for the policy's grasps (max_grasps is set per call). Holes (no scanner return)"
+        " count as floor, as in the original code: a structured-light scanner's shadows lie beside every cable, where"
+        " the fingers go; as obstacles they left FGE without a grasp in most cluttered simulated bins"
+        " (docs/bin-calibration.md). The descent's force guard stops a finger that meets something hidden there",
+    )
 
     @classmethod
     def preset(cls, name: Literal["paper", "original"] = "paper") -> PolicyConfig:

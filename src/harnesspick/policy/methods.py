@@ -30,7 +30,7 @@ import numpy as np
 from harnesspick.devices.interfaces import DepthCamera
 from harnesspick.perception.bin_roi import bin_roi, crop_frame
 from harnesspick.perception.depth_image import HeightMap, height_map_from_frame
-from harnesspick.perception.fge import FGEConfig, FGEResult, Grasp, HandModel, detect_grasps
+from harnesspick.perception.fge import FGEResult, Grasp, HandModel, detect_grasps
 from harnesspick.policy.closed_loop import AttemptResult, ClosedLoop, Devices, Observer, OpenLoop
 from harnesspick.policy.config import PolicyConfig
 
@@ -77,14 +77,14 @@ class FGEOrderStandInRanker:
 def detect_candidates(camera: DepthCamera, cfg: PolicyConfig, max_grasps: int = 10,
                       hand: HandModel | None = None) -> tuple[HeightMap, FGEResult]:
     """Capture, crop to the main bin (inset at the floor by ``poses.wall_clearance`` so the hand clears the walls),
-    height map, FGE with base poses."""
+    height map, FGE (``cfg.fge``) with base poses."""
     p = cfg.poses
     frame = camera.capture()
     floor_z = p.main_bin_center[2]
     center, size = np.array(p.main_bin_center), np.array(p.main_bin_size)
-    roi = bin_roi(frame.calibration, center, size, floor_z, inset=p.wall_clearance - FGEConfig().wall_margin)
+    roi = bin_roi(frame.calibration, center, size, floor_z, inset=p.wall_clearance - cfg.fge.wall_margin)
     hm = height_map_from_frame(crop_frame(frame, roi), floor_z=floor_z)
-    return hm, detect_grasps(hm, FGEConfig(max_grasps=max_grasps), hand)
+    return hm, detect_grasps(hm, cfg.fge.model_copy(update={"max_grasps": max_grasps}), hand)
 
 
 class PickingMethod:
