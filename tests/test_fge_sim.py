@@ -52,3 +52,24 @@ def test_fge_grasps_on_the_simulated_bin_lie_on_harnesses(tmp_path, seed):
         # And the fingertips go below that surface, to the grasp depth.
         assert g.pose.position[2] + base[2] < p[2]
     cell.close()
+
+
+def test_the_policys_fge_finds_grasps_beside_the_scanners_shadows(tmp_path):
+    """The simulated scanner leaves shadows (holes) beside the cables, where the fingers go. The policy's FGE treats
+    them as floor, as the original did, and finds grasps in 15-harness bins where holes-as-obstacles finds fewer."""
+    from harnesspick.policy.config import PolicyConfig
+    from harnesspick.policy.methods import detect_candidates
+
+    cfg = PolicyConfig()
+    assert cfg.fge.holes == "floor"
+    strict = cfg.model_copy(update={"fge": cfg.fge.model_copy(update={"holes": "obstacle"})})
+    found, found_strict = [], []
+    for seed in (0, 1, 2):
+        cell = SimCell.create("medium", n=15, seed=seed, cache_dir=tmp_path)
+        hm, res = detect_candidates(cell.camera, cfg, max_grasps=10)
+        assert np.isnan(hm.height).mean() > 0.01, "the simulated scanner leaves holes"
+        found.append(len(res))
+        found_strict.append(len(detect_candidates(cell.camera, strict, max_grasps=10)[1]))
+        cell.close()
+    assert min(found) >= 3, found
+    assert sum(found) > sum(found_strict), (found, found_strict)
