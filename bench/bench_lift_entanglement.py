@@ -30,16 +30,7 @@ import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-
-def parse_fill(text: str) -> tuple[str, float]:
-    """``key=value`` -> (key, float)."""
-    if "=" not in text:
-        raise argparse.ArgumentTypeError(f"--fill wants key=value, got {text!r}")
-    k, v = text.split("=", 1)
-    try:
-        return k, float(v)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(f"--fill {k}: {v!r} is not a number") from e
+from _overrides import parse_override
 
 
 def run_seed(harness: str, n: int, seed: int, fill: dict, cache: str, shape: dict | None = None) -> dict:
@@ -92,8 +83,8 @@ def main() -> None:
     ap.add_argument("--harness", default="medium")
     ap.add_argument("--n", type=int, default=15, help="harnesses per bin")
     ap.add_argument("--seeds", type=int, nargs="+", default=list(range(6)))
-    ap.add_argument("--fill", type=parse_fill, action="append", default=[], help="FillConfig override key=value")
-    ap.add_argument("--shape", type=parse_fill, action="append", default=[],
+    ap.add_argument("--fill", type=parse_override, action="append", default=[], help="FillConfig override key=value")
+    ap.add_argument("--shape", type=parse_override, action="append", default=[],
                     help="HarnessSpec override key=value (e.g. coil_diameter=0.24, rest_curvature=4)")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", default=None, help="also write one JSON line per seed to this file")

@@ -24,6 +24,7 @@ from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
+from _overrides import parse_override
 
 from harnesspick.primitives.pick import grasp
 from harnesspick.primitives.regrasp import regrasp
@@ -41,19 +42,6 @@ def held_link(cell: SimCell, trunk: list[int]) -> int | None:
         return trunk.index(b)
     tcp = cell.robot.right.tool_pose().position + cell.cfg.layout.robot_base
     return int(np.argmin([np.linalg.norm(cell.sim.data.xipos[t] - tcp) for t in trunk]))
-
-
-def parse_override(text: str) -> tuple[str, object]:
-    """``key=value`` -> (key, value): a float, a bool (true/false), or a tuple of floats (comma-separated)."""
-    if "=" not in text:
-        raise argparse.ArgumentTypeError(f"--set wants key=value, got {text!r}")
-    k, v = text.split("=", 1)
-    if v.lower() in ("true", "false"):
-        return k, v.lower() == "true"
-    try:
-        return k, tuple(float(x) for x in v.split(",")) if "," in v else float(v)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(f"--set {k}: {v!r} is not a number, a bool or a tuple") from e
 
 
 def run_case(seed: int, link: int, cache: str, search: bool, harness: str = "medium",

@@ -231,17 +231,16 @@ class _ChainBuilder:
         kappa_z = _smooth_profile(self.rng, n, self.spec.rest_curvature, corr)
         if coil and self.spec.coil_diameter > 0:
             kappa_y = kappa_y + coil * 2.0 / self.spec.coil_diameter
+        def rest_bend(i: int) -> np.ndarray:  # link i's rest rotation relative to link i-1
+            return _quat_mul(_axis_quat((0, 1, 0), kappa_y[i] * seg), _axis_quat((0, 0, 1), kappa_z[i] * seg))
+
         bodies = []
         body = parent
         for i in range(n):
             if i == 0:
-                p, q = pos, quat
-                if bend_first:
-                    q = _quat_mul(quat, _quat_mul(_axis_quat((0, 1, 0), kappa_y[0] * seg),
-                                                  _axis_quat((0, 0, 1), kappa_z[0] * seg)))
+                p, q = pos, (_quat_mul(quat, rest_bend(0)) if bend_first else quat)
             else:
-                p = np.array([seg, 0.0, 0.0])
-                q = _quat_mul(_axis_quat((0, 1, 0), kappa_y[i] * seg), _axis_quat((0, 0, 1), kappa_z[i] * seg))
+                p, q = np.array([seg, 0.0, 0.0]), rest_bend(i)
             body = body.add_body(name=f"{self.prefix}{tag}{i}", pos=p, quat=q)
             if i > 0 or first_jointed:
                 for ax, an in (((0, 1, 0), "y"), ((0, 0, 1), "z")):
@@ -371,19 +370,18 @@ def measured_mass(model: mujoco.MjModel, index: int) -> float:
 
 
 def trunk_length(model: mujoco.MjModel, data: mujoco.MjData, index: int) -> float:
-    """Arc length of the trunk's capsule centre line, connector A to connector B (m)."""
-    ends = []
+    """Arc length of the trunk's capsule centre line, connector A to connector B (m), gaps between links included."""
+    caps = []
     for k in range(len(_trunk_ids(model, index))):
         g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"h{index}_t{k}_g")
-        axis, half = data.geom_xmat[g].reshape(3, 3)[:, 2], float(model.geom_size[g, 1])
-        ends.append((data.geom_xpos[g] - half * axis, data.geom_xpos[g] + half * axis))
-    length = 2 * float(model.geom_size[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"h{index}_t0_g"), 1])
-    for (a0, a1), (b0, b1) in zip(ends, ends[1:], strict=False):
-        # Consecutive capsules share an end point; step from the shared end to the next capsule's far end.
-        shared = min((a0, a1), key=lambda p: min(np.linalg.norm(p - b0), np.linalg.norm(p - b1)))
-        far = b1 if np.linalg.norm(shared - b0) < np.linalg.norm(shared - b1) else b0
-        length += float(np.linalg.norm(far - shared))
-    return length
+        half_axis = float(model.geom_size[g, 1]) * data.geom_xmat[g].reshape(3, 3)[:, 2]
+        caps.append((data.geom_xpos[g] - half_axis, data.geom_xpos[g] + half_axis))
+    # Walk A to B: start at t0's end away from t1, then each capsule's end away from the point reached.
+    start = max(caps[0], key=lambda e: np.linalg.norm(e - caps[1][0]) + np.linalg.norm(e - caps[1][1]))
+    pts = [start]
+    for e0, e1 in caps:
+        pts.append(max((e0, e1), key=lambda e: np.linalg.norm(e - pts[-1])))
+    return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
 
 
 def _trunk_ids(model: mujoco.MjModel, index: int) -> list[int]:
