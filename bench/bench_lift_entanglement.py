@@ -11,7 +11,9 @@ the ground truth only:
 * ``raised``: another harness's centre of mass was more than 5 cm higher after the lift than in the settled bin (the
   probe's looser criterion);
 * ``aborted``: a primitive stopped by the F_max safety guard (a harness pinned by the pile);
-* the lift's peak Fz, against the paper's F_stop = 3 N ("the minimal force where the entanglement occurs").
+* the lift's peak Fz, against the paper's F_stop = 3 N ("the minimal force where the entanglement occurs");
+* ``covered``: whether, in the settled bin, another harness lay on top of the one Lift-G then held (a crossing from
+  above, ``EntanglementGraph.over``), and how many harnesses of the bin nobody lay on (``free``).
 
 Bins are filled with ``FillConfig`` (the frozen calibration), overridden by ``--fill key=value`` to measure a
 candidate procedure. Prints a line per attempt and ends with one JSON line.
@@ -37,7 +39,7 @@ def run_seed(harness: str, n: int, seed: int, fill: dict, cache: str, shape: dic
     """One Lift-G attempt on a fresh bin; its truth-based counts."""
     from harnesspick.experiments.attempt import attempt_record
     from harnesspick.policy.methods import make_method
-    from harnesspick.sim.bin_filling import FillConfig
+    from harnesspick.sim.bin_filling import BinFillError, FillConfig
     from harnesspick.sim.cell import CellConfig, SimCell
     from harnesspick.sim.harness import HarnessSpec, get_harness_spec
 
@@ -46,9 +48,13 @@ def run_seed(harness: str, n: int, seed: int, fill: dict, cache: str, shape: dic
     spec = get_harness_spec(harness)
     if shape:
         spec = HarnessSpec.model_validate({**spec.model_dump(), **shape})
-    cell = SimCell.create(spec, n=n, seed=seed, cfg=cfg, cache_dir=cache)
+    try:
+        cell = SimCell.create(spec, n=n, seed=seed, cfg=cfg, cache_dir=cache)
+    except BinFillError as e:  # a recipe that cannot fill a valid bin is a finding, not a crash of the whole run
+        return {"seed": seed, "fill_failed": str(e), "wall_s": round(time.perf_counter() - t0, 1)}
     fill_s = time.perf_counter() - t0
     coms0 = cell.truth.coms()
+    graph = cell.truth.entanglement()
     method = make_method("Lift-G")
     rec, _ = attempt_record(method, cell, seed, {"bin_seed": seed})
     held_after_lift: list[int] = []
@@ -67,11 +73,14 @@ def run_seed(harness: str, n: int, seed: int, fill: dict, cache: str, shape: dic
     target = held_after_lift[0] if held_after_lift else None
     raised = [i for i in rose_in_lift if i != target] if target is not None else []
     others_out = [i for i in out_after_lift if i != target]
+    covered_by = graph.covered_by(target) if target is not None else []
+    free = sum(not graph.covered_by(i) for i in range(n))
     n_goal = rec["truth"]["n_goal"]
     cell.close()
     return {
         "seed": seed, "n_goal": n_goal, "mode": rec["truth"]["failure_mode"], "held_after_lift": held_after_lift,
         "others_out_after_lift": others_out, "raised": raised, "lift_peak_fz": peak,
+        "target_covered_by": covered_by, "free_in_bin": free,
         "multi": n_goal > 1 or bool(others_out) or len(held_after_lift) > 1, "aborted": aborted,
         "fill_s": round(fill_s, 1), "wall_s": round(time.perf_counter() - t0, 1),
         "explanation": rec["truth"]["explanation"], "message": rec["message"],
@@ -97,23 +106,33 @@ def main() -> None:
     with ProcessPoolExecutor(max_workers=args.jobs) as ex:
         futs = [ex.submit(run_seed, args.harness, args.n, s, fill, args.cache, shape) for s in args.seeds]
         rows = []
+        failed_fills = []
         for f in futs:
             r = f.result()
+            if "fill_failed" in r:
+                failed_fills.append(r)
+                print(f"seed {r['seed']:3d}: no valid bin after {r['wall_s']:.1f} s: {r['fill_failed'][:300]}",
+                      flush=True)
+                continue
             rows.append(r)
             pk = "-" if r["lift_peak_fz"] is None else f"{r['lift_peak_fz']:.2f} N"
             print(f"seed {r['seed']:3d}: goal {r['n_goal']} mode {r['mode'] or '-':5s} multi {int(r['multi'])} "
                   f"raised {len(r['raised'])} abort {int(bool(r['aborted']))} "
+                  f"covered {int(bool(r['target_covered_by']))} free {r['free_in_bin']:2d} "
                   f"lift peak {pk:8s} fill {r['fill_s']:5.1f} s total {r['wall_s']:5.1f} s"
                   f"  {r['explanation']}" + (f" ({r['message'][:160]})" if r["mode"] == "A" else ""), flush=True)
     k = len(rows)
     peaks = [r["lift_peak_fz"] for r in rows if r["lift_peak_fz"] is not None]
     summary = {
-        "harness": args.harness, "n": args.n, "seeds": k, "fill": fill, "shape": shape,
+        "harness": args.harness, "n": args.n, "seeds": k, "fill_failures": len(failed_fills), "fill": fill,
+        "shape": shape,
         "success": sum(r["n_goal"] == 1 for r in rows), "multi": sum(r["multi"] for r in rows),
         "raised": sum(bool(r["raised"]) for r in rows), "grasp_failures": sum(r["mode"] == "A" for r in rows),
         "safety_aborts": sum(bool(r["aborted"]) for r in rows),
         "failed_after_a_lift_over_3N": sum(r["n_goal"] != 1 and (r["lift_peak_fz"] or 0) > 3.0 for r in rows),
         "lift_peak_over_3N": sum(p > 3.0 for p in peaks), "lifts_measured": len(peaks),
+        "target_covered": sum(bool(r["target_covered_by"]) for r in rows),
+        "mean_free_in_bin": round(sum(r["free_in_bin"] for r in rows) / max(k, 1), 2),
         "wall_s": round(time.perf_counter() - t0, 1),
     }
     if args.out:

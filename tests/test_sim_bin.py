@@ -159,7 +159,27 @@ def test_settled_bin_is_inside_and_at_rest(cache):
     g = cell.truth.entanglement()
     cell.close()
     assert (g.contacts == g.contacts.T).all() and (g.crossings == g.crossings.T).all()
+    assert (g.over + g.over.T == g.crossings).all()  # at every crossing exactly one of the two lies on top
     assert g.degree().sum() > 0  # six harnesses in a bin touch or cross somewhere
+
+
+def test_the_entanglement_graph_says_which_harness_lies_on_top():
+    """Two straight harnesses crossing at right angles, the second 2 cm higher: one crossing, harness 1 on top."""
+    from harnesspick.sim.ground_truth import GroundTruth
+
+    spec = get_harness_spec("medium").model_copy(update={"rest_curvature": 0.0, "branches": [], "clips": []})
+    ms = mujoco.MjSpec()
+    half = spec.length / 2
+    add_harness(ms.worldbody, spec, 0, np.random.default_rng(0), np.array([-half, 0.0, 0.1]), np.array([1.0, 0, 0, 0]))
+    yaw90 = np.array([np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])
+    add_harness(ms.worldbody, spec, 1, np.random.default_rng(0), np.array([0.01, -half, 0.12]), yaw90)
+    m = ms.compile()
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    g = GroundTruth(m, d, 2, CellLayout()).entanglement()
+    assert g.crossings.tolist() == [[0, 1], [1, 0]]
+    assert g.over.tolist() == [[0, 0], [1, 0]]
+    assert g.covered_by(0) == [1] and g.covered_by(1) == []
 
 
 def test_depth_camera_sees_the_bin_where_the_calibration_says(cache):
@@ -209,3 +229,22 @@ def test_fill_config_is_validated():
         FillConfig(pour_interval=-1)
     with pytest.raises(ValueError, match="n must be"):
         fill_bin(get_harness_spec("medium"), 0, 0, CellLayout())
+
+
+def test_stirring_by_hand_rearranges_the_pile_and_leaves_a_valid_bin(tmp_path):
+    """The stirring hand moves through the pile (it changes the settled scene of the same seed) and leaves every
+    harness in the bin, at rest, with no hand in the scene the robot sees."""
+    from harnesspick.sim.cell import CellConfig, SimCell
+
+    base = FillConfig(stir_duration=0.0)
+    stirred = FillConfig(stir_duration=3.0)
+    cells = [SimCell.create("medium", n=8, seed=4, cfg=CellConfig(fill=f), cache_dir=tmp_path) for f in (base, stirred)]
+    coms = [c.truth.coms() for c in cells]
+    assert all(c.truth.locations() == ["main_bin"] * 8 for c in cells)
+    assert all(mujoco.mj_name2id(c.sim.model, mujoco.mjtObj.mjOBJ_BODY, "stirring_hand") == -1 for c in cells)
+    for c in cells:
+        c.close()
+    # Same pour and shake (the hand has its own random stream): what differs is the hand's work. It shifts the
+    # whole pile and drags some harnesses far (measured: median 2.7 cm, largest 12 cm).
+    moved = np.linalg.norm(coms[1][:, :2] - coms[0][:, :2], axis=1)
+    assert np.median(moved) > 0.01 and moved.max() > 0.06

@@ -7,9 +7,12 @@ Procedure (frozen calibration, see docs/bin-calibration.md):
 2. Pouring: every ``pour_interval`` seconds the next harness is released: a uniformly random orientation,
    its lowest point ``drop_gap`` above the current top of the pile, at a random spot over the bin, with a
    downward speed like a part sliding off a tilted box. Temporary drop walls keep it in the bin.
-3. Shaking: the bin (a mocap body in the filling model only) is shaken horizontally, as a worker shakes a
+3. Stirring (``stir_duration`` > 0): a worker's hand and forearm (a vertical capsule, in the filling model only) is
+   lowered into the pile and draws a figure eight through it, then lifted out, as the paper's experimenters
+   "randomly shuffle" a reloaded bin; this pulls cables under and through each other.
+4. Shaking: the bin (a mocap body in the filling model only) is shaken horizontally, as a worker shakes a
    tote after dumping parts into it; this lets cables slide into each other's loops.
-4. Settling: until the fastest harness body moves slower than ``settle_speed`` for ``settle_window``, or
+5. Settling: until the fastest harness body moves slower than ``settle_speed`` for ``settle_window``, or
    ``settle_timeout`` passes, in which case the scene is rejected. Scenes where a harness left the bin or
    the solver diverged are rejected too. A rejected scene is re-poured from a derived seed.
 
@@ -32,7 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from harnesspick.sim.engine import Simulation, SimulationDiverged, body_speeds
 from harnesspick.sim.harness import HarnessSpec, add_harness, harness_body_ids
-from harnesspick.sim.layout import CellLayout, add_bin, physics_options, set_drop_walls
+from harnesspick.sim.layout import ENV_CONAFFINITY, ENV_CONTYPE, CellLayout, add_bin, physics_options, set_drop_walls
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +50,10 @@ class FillConfig(BaseModel):
     drop_gap: float = Field(0.05, ge=0.0, description="release height of the lowest point above the pile (m)")
     drop_speed: float = Field(0.5, ge=0.0, description="downward release speed (m/s)")
     pour_radius: float = Field(0.6, gt=0.0, le=1.0, description="release spots within this fraction of the bin")
+    stir_duration: float = Field(0.0, ge=0.0, description="s of stirring by a hand after pouring (0: none)")
+    stir_speed: float = Field(0.3, gt=0.0, description="hand speed while stirring (m/s)")
+    stir_radius: float = Field(0.035, gt=0.0, description="radius of the stirring hand and forearm (m)")
+    stir_height: float = Field(0.02, ge=0.0, description="lowest point of the hand above the floor while stirring (m)")
     shake_amplitude: float = Field(0.03, ge=0.0, description="bin shake amplitude (m); calibration")
     shake_frequency: float = Field(3.0, ge=0.0, description="Hz (peak acceleration 1.1 g at 3 cm)")
     shake_duration: float = Field(4.0, ge=0.0, description="s")
@@ -121,6 +128,12 @@ def _filling_model(layout: CellLayout, harness: HarnessSpec, n: int, rest_seed: 
                             contype=2, conaffinity=1)
     shaker = spec.worldbody.add_body(name="main_bin_shaker", mocap=True)
     add_bin(shaker, layout, layout.main_bin, "main_bin", drop_wall_height=0.6)
+    if cfg.stir_duration > 0:
+        # A worker's hand and forearm, a vertical capsule, parked high above the bin until it stirs.
+        hand = spec.worldbody.add_body(name="stirring_hand", mocap=True, pos=[0, 0, 5.0])
+        hand.add_geom(name="stirring_hand", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[cfg.stir_radius, 0.15, 0],
+                      pos=[0, 0, 0.15 + cfg.stir_radius], contype=ENV_CONTYPE, conaffinity=ENV_CONAFFINITY,
+                      friction=[0.5, 0.005, 0.0001])
     add_harnesses(spec.worldbody, harness, n, rest_seed, parked=True)
     for b in spec.bodies:
         if b.name.startswith("h"):
@@ -218,6 +231,39 @@ def _inside_bin(model, data, layout: CellLayout, n: int) -> list[int]:
     return out
 
 
+def _stir(model, data, sim: Simulation, layout: CellLayout, rng: np.random.Generator, cfg: FillConfig) -> None:
+    """Stir the poured pile as a worker shuffles a bin by hand: lower the hand into the pile at a random spot,
+    draw a figure eight through it for ``stir_duration`` s at ``stir_speed``, lift it out again."""
+    hand = model.body("stirring_hand").mocapid[0]
+    b = layout.main_bin
+    c = layout.to_world(b.center)
+    # Figure eight (Lissajous 1:2) over 60 % of the bin, keeping the hand clear of the walls.
+    ax = 0.3 * b.inner_size[0] - cfg.stir_radius / 2
+    ay = 0.3 * b.inner_size[1] - cfg.stir_radius / 2
+    phase = rng.uniform(0, 2 * np.pi)
+    ts = np.linspace(0, 2 * np.pi, 400)
+    path_len = np.sum(np.hypot(np.diff(ax * np.sin(ts)), np.diff(ay * np.sin(2 * ts))))
+    w = 2 * np.pi * cfg.stir_speed / path_len  # rad/s of the path parameter
+
+    def xy(t: float) -> np.ndarray:
+        return c[:2] + [ax * np.sin(w * t + phase), ay * np.sin(2 * (w * t + phase))]
+
+    z_low, z_high = c[2] + cfg.stir_height, c[2] + b.inner_size[2] + 0.05
+    dt = model.opt.timestep
+    vertical_steps = max(1, round((z_high - z_low) / cfg.stir_speed / dt))
+    for k in range(vertical_steps + 1):  # down into the pile
+        data.mocap_pos[hand] = [*xy(0.0), z_high + (z_low - z_high) * k / vertical_steps]
+        sim.step(1)
+    for k in range(round(cfg.stir_duration / dt)):
+        data.mocap_pos[hand] = [*xy(k * dt), z_low]
+        sim.step(1)
+    end = xy(cfg.stir_duration)
+    for k in range(vertical_steps + 1):  # and out
+        data.mocap_pos[hand] = [*end, z_low + (z_high - z_low) * k / vertical_steps]
+        sim.step(1)
+    data.mocap_pos[hand] = [0, 0, 5.0]
+
+
 def _pour_once(layout, harness, n, seed, rest_seed, cfg) -> SettledBin:
     t0 = time.perf_counter()
     model = _filling_model(layout, harness, n, rest_seed, cfg)
@@ -239,6 +285,8 @@ def _pour_once(layout, harness, n, seed, rest_seed, cfg) -> SettledBin:
                 raise _Rejected(f"harness {i}: release volume still occupied after 3 s")
         released.append(i)
         sim.step(steps_per_pour)
+    if cfg.stir_duration > 0:  # its own random stream: the pour and the shake stay those of the unstirred bin
+        _stir(model, data, sim, layout, np.random.default_rng([seed, 1]), cfg)
     # Shake the bin horizontally (sinusoid along a random direction), then stop it where it started.
     if cfg.shake_duration > 0 and cfg.shake_amplitude > 0:
         direction = rng.normal(size=2)

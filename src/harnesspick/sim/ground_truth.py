@@ -3,7 +3,8 @@
 * which harnesses a gripper holds (contact with both fingers),
 * where each harness is: main bin, goal bin, in the air (lifted), or fallen outside,
 * which harnesses rose with a held one since a snapshot,
-* the pairwise entanglement graph of the bin: contact points and top-down crossings between harnesses.
+* the pairwise entanglement graph of the bin: contact points and top-down crossings between harnesses, and at each
+  crossing which harness lies on top (a harness nobody lies on can be lifted without lifting anyone).
 """
 
 from __future__ import annotations
@@ -22,16 +23,22 @@ Location = Literal["main_bin", "goal_bin", "in_air", "outside"]
 
 @dataclass(frozen=True)
 class EntanglementGraph:
-    """Symmetric N x N matrices: contact point counts and top-down crossing counts between harnesses."""
+    """N x N matrices: contact point counts and top-down crossing counts between harnesses (both symmetric), and
+    ``over[i, j]``, the crossings where harness i lies above harness j (``over + over.T == crossings``)."""
 
     contacts: np.ndarray
     crossings: np.ndarray
+    over: np.ndarray
 
     def neighbours(self, i: int) -> list[int]:
         return [int(j) for j in np.flatnonzero((self.contacts[i] > 0) | (self.crossings[i] > 0)) if j != i]
 
     def degree(self) -> np.ndarray:
         return ((self.contacts > 0) | (self.crossings > 0)).sum(axis=1)
+
+    def covered_by(self, i: int) -> list[int]:
+        """Harnesses lying on top of harness i somewhere (crossing it from above)."""
+        return [int(j) for j in np.flatnonzero(self.over[:, i] > 0)]
 
 
 class GroundTruth:
@@ -106,7 +113,8 @@ class GroundTruth:
             if a >= 0 and b >= 0 and a != b:
                 contacts[a, b] += 1
                 contacts[b, a] += 1
-        return EntanglementGraph(contacts=contacts, crossings=self._crossings())
+        crossings, over = self._crossings()
+        return EntanglementGraph(contacts=contacts, crossings=crossings, over=over)
 
     def _segments(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Capsule centre-line segments of all harness geoms: start, end (world xy,z) and harness index."""
@@ -118,10 +126,11 @@ class GroundTruth:
         centre = d.geom_xpos[gid]
         return centre - axis * half, centre + axis * half, self.geom_harness[gid]
 
-    def _crossings(self) -> np.ndarray:
+    def _crossings(self) -> tuple[np.ndarray, np.ndarray]:
         p0, p1, owner = self._segments()
         n = self.n
         out = np.zeros((n, n), int)
+        over = np.zeros((n, n), int)
         a, b = p0[:, :2], p1[:, :2]
         # Pairwise proper intersection test of 2-D segments (orientation signs).
         def orient(p, q, r):
@@ -134,6 +143,11 @@ class GroundTruth:
         cross = (o1 * o2 < 0) & (o3 * o4 < 0)
         diff = owner[:, None] != owner[None, :]
         ii, jj = np.nonzero(cross & diff)
-        for i, j in zip(owner[ii], owner[jj], strict=True):
+        # Height of each centre line at the crossing point (fraction along the segment from the 2-D areas).
+        zs = p0[ii, 2] + (p1[ii, 2] - p0[ii, 2]) * (o3[ii, jj] / (o3[ii, jj] - o4[ii, jj]))
+        zt = p0[jj, 2] + (p1[jj, 2] - p0[jj, 2]) * (o1[ii, jj] / (o1[ii, jj] - o2[ii, jj]))
+        for i, j, above in zip(owner[ii], owner[jj], zs > zt, strict=True):
             out[i, j] += 1
-        return out  # each crossing appears once as (s, t) and once as (t, s): symmetric
+            over[i, j] += int(above)
+        # Each crossing appears once as (s, t) and once as (t, s): ``out`` is symmetric and ``over + over.T == out``.
+        return out, over
