@@ -54,6 +54,7 @@ class FillConfig(BaseModel):
     stir_speed: float = Field(0.3, gt=0.0, description="hand speed while stirring (m/s)")
     stir_radius: float = Field(0.035, gt=0.0, description="radius of the stirring hand and forearm (m)")
     stir_height: float = Field(0.02, ge=0.0, description="lowest point of the hand above the floor while stirring (m)")
+    stir_force: float = Field(20.0, gt=0.0, description="most force the hand pushes with, per axis (N), a firm push")
     shake_amplitude: float = Field(0.03, ge=0.0, description="bin shake amplitude (m); calibration")
     shake_frequency: float = Field(3.0, ge=0.0, description="Hz (peak acceleration 1.1 g at 3 cm)")
     shake_duration: float = Field(4.0, ge=0.0, description="s")
@@ -129,11 +130,23 @@ def _filling_model(layout: CellLayout, harness: HarnessSpec, n: int, rest_seed: 
     shaker = spec.worldbody.add_body(name="main_bin_shaker", mocap=True)
     add_bin(shaker, layout, layout.main_bin, "main_bin", drop_wall_height=0.6)
     if cfg.stir_duration > 0:
-        # A worker's hand and forearm, a vertical capsule, parked high above the bin until it stirs.
-        hand = spec.worldbody.add_body(name="stirring_hand", mocap=True, pos=[0, 0, 5.0])
+        # A worker's hand and forearm: a vertical capsule on three slide joints, driven by position servos whose
+        # force is limited to ``stir_force`` (a person pushes, a kinematic body would crush cables through walls).
+        # It waits 1 m above the bin until it stirs.
+        c = layout.to_world(layout.main_bin.center)
+        hand = spec.worldbody.add_body(name="stirring_hand", pos=[c[0], c[1], c[2] + 1.0], gravcomp=1.0)
         hand.add_geom(name="stirring_hand", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[cfg.stir_radius, 0.15, 0],
-                      pos=[0, 0, 0.15 + cfg.stir_radius], contype=ENV_CONTYPE, conaffinity=ENV_CONAFFINITY,
-                      friction=[0.5, 0.005, 0.0001])
+                      pos=[0, 0, 0.15 + cfg.stir_radius], mass=0.5, contype=ENV_CONTYPE,
+                      conaffinity=ENV_CONAFFINITY, friction=[0.5, 0.005, 0.0001])
+        kp = 2000.0  # N/m: 1 cm behind its path at the force limit of 20 N
+        for k, axis in enumerate(("x", "y", "z")):
+            jnt = hand.add_joint(name=f"stirring_hand_{axis}", type=mujoco.mjtJoint.mjJNT_SLIDE,
+                                 axis=np.eye(3)[k], damping=2 * np.sqrt(kp * 0.5))  # critically damped
+            act = spec.add_actuator(name=f"stirring_hand_{axis}", target=jnt.name,
+                                    trntype=mujoco.mjtTrn.mjTRN_JOINT)
+            act.set_to_position(kp=kp)
+            act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            act.forcerange = [-cfg.stir_force, cfg.stir_force]
     add_harnesses(spec.worldbody, harness, n, rest_seed, parked=True)
     for b in spec.bodies:
         if b.name.startswith("h"):
@@ -234,9 +247,8 @@ def _inside_bin(model, data, layout: CellLayout, n: int) -> list[int]:
 def _stir(model, data, sim: Simulation, layout: CellLayout, rng: np.random.Generator, cfg: FillConfig) -> None:
     """Stir the poured pile as a worker shuffles a bin by hand: lower the hand into the pile at a random spot,
     draw a figure eight through it for ``stir_duration`` s at ``stir_speed``, lift it out again."""
-    hand = model.body("stirring_hand").mocapid[0]
+    act = [model.actuator(f"stirring_hand_{a}").id for a in ("x", "y", "z")]
     b = layout.main_bin
-    c = layout.to_world(b.center)
     # Figure eight (Lissajous 1:2) over 60 % of the bin, keeping the hand clear of the walls.
     ax = 0.3 * b.inner_size[0] - cfg.stir_radius / 2
     ay = 0.3 * b.inner_size[1] - cfg.stir_radius / 2
@@ -245,23 +257,30 @@ def _stir(model, data, sim: Simulation, layout: CellLayout, rng: np.random.Gener
     path_len = np.sum(np.hypot(np.diff(ax * np.sin(ts)), np.diff(ay * np.sin(2 * ts))))
     w = 2 * np.pi * cfg.stir_speed / path_len  # rad/s of the path parameter
 
-    def xy(t: float) -> np.ndarray:
-        return c[:2] + [ax * np.sin(w * t + phase), ay * np.sin(2 * (w * t + phase))]
+    def xy(t: float) -> list[float]:  # offset from the bin centre, where the hand waits above
+        return [ax * np.sin(w * t + phase), ay * np.sin(2 * (w * t + phase))]
 
-    z_low, z_high = c[2] + cfg.stir_height, c[2] + b.inner_size[2] + 0.05
+    # Servo targets relative to the waiting pose, 1 m above the bin floor.
+    z_low, z_high = cfg.stir_height - 1.0, b.inner_size[2] + 0.05 - 1.0
     dt = model.opt.timestep
-    vertical_steps = max(1, round((z_high - z_low) / cfg.stir_speed / dt))
-    for k in range(vertical_steps + 1):  # down into the pile
-        data.mocap_pos[hand] = [*xy(0.0), z_high + (z_low - z_high) * k / vertical_steps]
-        sim.step(1)
-    for k in range(round(cfg.stir_duration / dt)):
-        data.mocap_pos[hand] = [*xy(k * dt), z_low]
-        sim.step(1)
-    end = xy(cfg.stir_duration)
-    for k in range(vertical_steps + 1):  # and out
-        data.mocap_pos[hand] = [*end, z_low + (z_high - z_low) * k / vertical_steps]
-        sim.step(1)
-    data.mocap_pos[hand] = [0, 0, 5.0]
+
+    def move(targets) -> None:
+        for t in targets:
+            data.ctrl[act] = t
+            sim.step(1)
+
+    def line(p, q, speed):
+        k = max(1, round(np.linalg.norm(np.subtract(q, p)) / speed / dt))
+        return (np.add(p, np.subtract(q, p) * i / k) for i in range(1, k + 1))
+
+    start = [*xy(0.0), z_high]
+    move(line([0, 0, 0], start, 1.0))  # to above the start spot
+    move(line(start, [*xy(0.0), z_low], cfg.stir_speed))  # down into the pile
+    move([*xy(k * dt), z_low] for k in range(round(cfg.stir_duration / dt)))
+    end = [*xy(cfg.stir_duration), z_low]
+    move(line(end, [end[0], end[1], z_high], cfg.stir_speed))  # and out
+    move(line([end[0], end[1], z_high], [0, 0, 0], 1.0))
+    sim.step(round(0.2 / dt))
 
 
 def _pour_once(layout, harness, n, seed, rest_seed, cfg) -> SettledBin:
