@@ -248,3 +248,14 @@ def test_stirring_by_hand_rearranges_the_pile_and_leaves_a_valid_bin(tmp_path):
     # whole pile (measured: median 2.2 cm, largest 6.7 cm).
     moved = np.linalg.norm(coms[1][:, :2] - coms[0][:, :2], axis=1)
     assert np.median(moved) > 0.01
+
+
+def test_a_harness_draped_over_a_lifted_cable_rides_up_when_balanced_and_slides_off_when_lopsided():
+    """Friction alone carries a neighbour lying across a lifted cable at its middle; lying across it near one end
+    (nine tenths on one side), it slides off (bench/bench_drape.py maps the whole range)."""
+    from harnesspick.sim.entanglement_probe import drape_lift
+
+    h = get_harness_spec("medium")
+    balanced, lopsided = drape_lift(h, 0.5), drape_lift(h, 0.1)
+    assert balanced.carried and balanced.com_z > 0.2
+    assert not lopsided.carried and lopsided.com_z < 0.05

@@ -18,7 +18,7 @@ import numpy as np
 from harnesspick.sim.bin_filling import SettledBin, add_harnesses
 from harnesspick.sim.engine import Simulation
 from harnesspick.sim.ground_truth import GroundTruth
-from harnesspick.sim.harness import harness_body_ids
+from harnesspick.sim.harness import HarnessSpec, add_harness, harness_body_ids
 from harnesspick.sim.layout import CellLayout, add_bin, physics_options
 
 
@@ -109,3 +109,57 @@ def _weld_force(model: mujoco.MjModel, data: mujoco.MjData, eq: int) -> float:
     if rows.size < 3:
         return 0.0
     return float(abs(data.efc_force[rows[2]]))
+
+
+@dataclass
+class DrapeResult:
+    fraction: float
+    carried: bool
+    com_z: float  # the draped cable's centre of mass height at the end (m above the floor)
+
+
+def drape_lift(
+    harness: HarnessSpec, fraction: float, lift_height: float = 0.45, lift_speed: float = 0.12, hold: float = 1.0,
+    timestep: float = 0.002,
+) -> DrapeResult:
+    """The elementary case of a lift dragging a neighbour: ``harness`` lies straight on the floor across a
+    horizontal rod (a grasped 8 mm cable) at ``fraction`` of its length; the rod rises ``lift_height`` at
+    ``lift_speed`` and holds. Carried when the harness's centre of mass ends above a third of the lift height.
+    Only friction holds it: a balanced drape (0.5) is carried, a lopsided one slides off.
+    """
+    if not 0.0 < fraction < 1.0:
+        raise ValueError(f"fraction must be in (0, 1), got {fraction}")
+    mu = harness.cable.friction
+    spec = mujoco.MjSpec()
+    physics_options(spec, timestep)
+    spec.option.enableflags &= ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+    spec.default.geom.solref = [0.004, 1.0]
+    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1],
+                            friction=[mu, 0.005, 0.0001])
+    rod = spec.worldbody.add_body(name="rod", mocap=True, pos=[0, 0, 0.004])
+    rod.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.004, 0.3, 0], quat=[np.sqrt(0.5), 0, np.sqrt(0.5), 0],
+                 friction=[mu, 0.005, 0.0001])  # along x
+    flat = harness.model_copy(update={"rest_curvature": 0.0, "coil_diameter": 0.0})
+    add_harness(spec.worldbody, flat, 0, np.random.default_rng(0), np.zeros(3), np.array([1.0, 0, 0, 0]))
+    m = spec.compile()
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    ids = harness_body_ids(m, 0)
+    # Turn the straight harness (built along +x) to run along y and put its point at `fraction` on the rod.
+    trunk = np.array([d.geom_xpos[m.geom(f"h0_t{k}_g").id] for k in range(flat.trunk_links())])
+    jadr = m.jnt_qposadr[m.body_jntadr[ids[0]]]
+    p = trunk[0] + (trunk[-1] - trunk[0]) * fraction
+    rz = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # +90 deg about z
+    r = flat.cable.diameter / 2
+    d.qpos[jadr : jadr + 3] = np.array([0.0, 0.0, 0.008 + r + 0.0005]) - rz @ (p - d.qpos[jadr : jadr + 3])
+    d.qpos[jadr + 3 : jadr + 7] = [np.sqrt(0.5), 0, 0, np.sqrt(0.5)]
+    mujoco.mj_forward(m, d)
+    sim = Simulation(m, d)
+    sim.step(round(0.5 / timestep))  # settle over the rod
+    steps = round(lift_height / lift_speed / timestep)
+    for k in range(steps):
+        d.mocap_pos[0] = [0.0, 0.0, 0.004 + lift_height * (k + 1) / steps]
+        sim.step(1)
+    sim.step(round(hold / timestep))
+    z = float(d.subtree_com[ids[0]][2])
+    return DrapeResult(fraction, z > lift_height / 3, z)
