@@ -138,7 +138,7 @@ def _filling_model(layout: CellLayout, harness: HarnessSpec, n: int, rest_seed: 
         hand.add_geom(name="stirring_hand", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[cfg.stir_radius, 0.15, 0],
                       pos=[0, 0, 0.15 + cfg.stir_radius], mass=0.5, contype=ENV_CONTYPE,
                       conaffinity=ENV_CONAFFINITY, friction=[0.5, 0.005, 0.0001])
-        kp = 2000.0  # N/m: 1 cm behind its path at the force limit of 20 N
+        kp = cfg.stir_force / 0.01  # N/m: the force limit is reached 1 cm behind the path
         for k, axis in enumerate(("x", "y", "z")):
             jnt = hand.add_joint(name=f"stirring_hand_{axis}", type=mujoco.mjtJoint.mjJNT_SLIDE,
                                  axis=np.eye(3)[k], damping=2 * np.sqrt(kp * 0.5))  # critically damped
