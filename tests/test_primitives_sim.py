@@ -207,3 +207,25 @@ def test_contact_guard_trips_on_a_change_of_the_wrist_force_not_on_its_offset():
     assert not g()  # 2.5 N change: below the threshold
     s.f = s.f + [2.0, 0.0, 0.0]  # |(2.0, 2.5, 0)| = 3.2 N
     assert g() and g.hit and "changed by" in g.reason
+
+
+def test_a_diverged_attempt_is_recorded_and_an_emptying_run_stops_naming_it(cache, tmp_path, monkeypatch):
+    """A solver divergence mid-attempt (MuJoCo resets the state) becomes a record with outcome and failure mode
+    "diverged", not a crash; the standard task goes on with a fresh bin, the emptying task stops with an error that
+    names the attempt, its record kept."""
+    from harnesspick.policy.methods import PickingMethod
+    from harnesspick.sim.engine import SimulationDiverged
+
+    def diverge(self, devices, camera, tracker):
+        raise SimulationDiverged("MuJoCo reported bad qacc near t=1.000 s")
+
+    monkeypatch.setattr(PickingMethod, "attempt", diverge)
+    out = tmp_path / "std.jsonl"
+    recs = run_attempts("Lift-G", 2, out, n_objects=1, seed=0, cache_dir=cache)
+    assert [r["outcome"] for r in recs] == ["diverged", "diverged"]
+    assert all(r["truth"]["failure_mode"] == "diverged" and r["truth"]["n_goal"] == 0 for r in recs)
+    assert "bad qacc" in recs[0]["truth"]["explanation"]
+    out = tmp_path / "empty.jsonl"
+    with pytest.raises(SimulationDiverged, match="attempt 0 of the emptying run diverged"):
+        run_attempts("Lift-G", 2, out, n_objects=1, seed=0, cache_dir=cache, task="emptying")
+    assert [r["outcome"] for r in read_records(out)] == ["diverged"]

@@ -167,7 +167,8 @@ def test_the_entanglement_graph_says_which_harness_lies_on_top():
     """Two straight harnesses crossing at right angles, the second 2 cm higher: one crossing, harness 1 on top."""
     from harnesspick.sim.ground_truth import GroundTruth
 
-    spec = get_harness_spec("medium").model_copy(update={"rest_curvature": 0.0, "branches": [], "clips": []})
+    straight = {"rest_curvature": 0.0, "coil_diameter": 0.0, "branches": [], "clips": []}
+    spec = get_harness_spec("medium").model_copy(update=straight)
     ms = mujoco.MjSpec()
     half = spec.length / 2
     add_harness(ms.worldbody, spec, 0, np.random.default_rng(0), np.array([-half, 0.0, 0.1]), np.array([1.0, 0, 0, 0]))

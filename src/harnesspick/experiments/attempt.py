@@ -33,6 +33,7 @@ from harnesspick.policy.closed_loop import AttemptResult, Devices
 from harnesspick.policy.config import PolicyConfig
 from harnesspick.policy.methods import PickingMethod, make_method
 from harnesspick.primitives.pick import PrimitiveLog
+from harnesspick.sim.engine import SimulationDiverged
 
 Task = Literal["standard", "emptying"]
 RECORD_VERSION = 1
@@ -95,14 +96,20 @@ def attempt_record(
     tracker = _TruthTracker(cell)
     before = list(cell.truth.locations())
     t_wall, t_sim = time.perf_counter(), cell.sim.time
+    diverged = False
     try:
         res = method.attempt(Devices.of_cell(cell), cell.camera, tracker)
     except Exception as e:  # noqa: BLE001 - a crashing attempt is a record, not a lost run
-        res = AttemptResult(outcome="error", message=f"{type(e).__name__}: {e}")
+        diverged = isinstance(e, SimulationDiverged)
+        res = AttemptResult(outcome="diverged" if diverged else "error", message=f"{type(e).__name__}: {e}")
         res.thresholds_before = res.thresholds_after = method.tuner.snapshot()
-    cell.robot.hold(0.5)
-    after = list(cell.truth.locations())
-    n_goal, mode, why = classify(before, after, tracker.events, res.outcome)
+    if diverged:  # MuJoCo reset the state: nothing after this point describes the bin
+        after = None
+        n_goal, mode, why = 0, "diverged", f"the simulation diverged: {res.message}"
+    else:
+        cell.robot.hold(0.5)
+        after = list(cell.truth.locations())
+        n_goal, mode, why = classify(before, after, tracker.events, res.outcome)
     rec = {
         "version": RECORD_VERSION, "attempt": index, "method": method.name,
         "ranker": method.ranker.name if method.ranker else None, **(meta or {}),
@@ -214,6 +221,10 @@ def run_attempts(
             f.write(json.dumps(rec, default=_jsonable) + "\n")
             f.flush()
         if task == "emptying":
+            if rec["outcome"] == "diverged":
+                raise SimulationDiverged(
+                    f"attempt {i} of the emptying run diverged (recorded in {out}); the bin cannot be continued "
+                    f"from a reset simulation. Rerunning resumes from the state before attempt {i}.")
             np.save(state_file, cell.sim.get_state())
         done.append(rec)
         if on_record:
