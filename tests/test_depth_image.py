@@ -204,3 +204,16 @@ def test_cli_json_to_stdout_and_errors(tmp_path: Path) -> None:
     bad.write_bytes(b"garbage")
     res = CliRunner().invoke(_cli(), ["fge", str(bad)])
     assert res.exit_code == 2 and "cannot decode" in res.output
+
+
+def test_heights_above_the_ceiling_count_as_floor_and_holes_stay_holes():
+    """What stands far above the bin (the robot's arm in view) is set to the floor, as the original's depth band
+    did; the pile and the scanner's holes are left as they are."""
+    from harnesspick.perception.depth_image import HeightMap, floor_above
+
+    h = np.array([[0.02, 0.39, np.nan], [0.15, 0.25, 0.0]], np.float32)
+    out = floor_above(HeightMap(h, 0.001, floor_z=-0.2), ceiling=0.24)
+    np.testing.assert_array_equal(out.height, np.array([[0.02, 0.0, np.nan], [0.15, 0.0, 0.0]], np.float32))
+    assert out.floor_z == -0.2 and np.isnan(h[0, 2]) and h[0, 1] == np.float32(0.39)  # the input is not changed
+    with pytest.raises(ValueError, match="ceiling"):
+        floor_above(HeightMap(h, 0.001), ceiling=float("nan"))

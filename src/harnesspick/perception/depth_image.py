@@ -233,6 +233,17 @@ def height_map_from_frame(frame: DepthFrame, floor_z: float = 0.0) -> HeightMap:
     return height_map_from_depth(frame.depth, calibration=frame.calibration, floor_z=floor_z, source="frame")
 
 
+def floor_above(hm: HeightMap, ceiling: float) -> HeightMap:
+    """``hm`` with every height above ``ceiling`` (m above the floor) set to the floor, as the original cell's depth
+    pipeline clipped points above its height band to its minimum: what stands that high over the bin is the robot,
+    not the pile. Holes (NaN) stay holes."""
+    if not np.isfinite(ceiling) or ceiling <= 0:
+        raise ValueError(f"ceiling must be a positive height above the floor (m), got {ceiling}")
+    h = hm.height.copy()
+    h[h > ceiling] = 0.0  # NaN compares False: holes are kept
+    return HeightMap(h, hm.m_per_px, hm.calibration, hm.floor_z, hm.source)
+
+
 def as_height_map(data: HeightMap | np.ndarray, m_per_px: float | None = None) -> HeightMap:
     """Accept a :class:`HeightMap` or a raw height array (metres above floor; needs ``m_per_px``)."""
     if isinstance(data, HeightMap):

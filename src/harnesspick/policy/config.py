@@ -132,6 +132,13 @@ class CellPoses(_Model):
     goal_bin_center: Vec3 = (-0.27, -0.53, -0.30)
     goal_bin_size: Vec3 = (0.50, 0.36, 0.12)
     safe_clearance: float = Field(0.10, description="approach height above the main bin rim")
+    pile_ceiling: float = Field(
+        0.06, gt=0,
+        description="in the policy's height map, heights more than this above the main bin rim are set to the floor,"
+        " as the original's depth band did (original-code-facts sec. 6.4): the pile stands at most a few cm above the"
+        " rim (0.215 m in a 0.18 m bin, measured), while the robot's right arm, which the camera sees over the bin's"
+        " corner, stands 0.39 m above the floor",
+    )
     wall_clearance: float = Field(
         0.05, gt=0,
         description="grasps keep the TCP this far inside the main bin walls at the floor (further up, where the hand"

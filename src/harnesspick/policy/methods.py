@@ -29,7 +29,7 @@ import numpy as np
 
 from harnesspick.devices.interfaces import DepthCamera
 from harnesspick.perception.bin_roi import bin_roi, crop_frame
-from harnesspick.perception.depth_image import HeightMap, height_map_from_frame
+from harnesspick.perception.depth_image import HeightMap, floor_above, height_map_from_frame
 from harnesspick.perception.fge import FGEResult, Grasp, HandModel, detect_grasps
 from harnesspick.policy.closed_loop import AttemptResult, ClosedLoop, Devices, Observer, OpenLoop
 from harnesspick.policy.config import PolicyConfig
@@ -77,13 +77,15 @@ class FGEOrderStandInRanker:
 def detect_candidates(camera: DepthCamera, cfg: PolicyConfig, max_grasps: int = 10,
                       hand: HandModel | None = None) -> tuple[HeightMap, FGEResult]:
     """Capture, crop to the main bin (inset at the floor by ``poses.wall_clearance`` so the hand clears the walls),
-    height map, FGE (``cfg.fge``) with base poses."""
+    height map (anything higher than ``poses.pile_ceiling`` above the rim counts as floor: the robot), FGE
+    (``cfg.fge``) with base poses."""
     p = cfg.poses
     frame = camera.capture()
     floor_z = p.main_bin_center[2]
     center, size = np.array(p.main_bin_center), np.array(p.main_bin_size)
     roi = bin_roi(frame.calibration, center, size, floor_z, inset=p.wall_clearance - cfg.fge.wall_margin)
     hm = height_map_from_frame(crop_frame(frame, roi), floor_z=floor_z)
+    hm = floor_above(hm, size[2] + p.pile_ceiling)
     return hm, detect_grasps(hm, cfg.fge.model_copy(update={"max_grasps": max_grasps}), hand)
 
 
