@@ -137,7 +137,7 @@ class CellPoses(_Model):
         description="in the policy's height map, heights more than this above the main bin rim are set to the floor,"
         " as the original's depth band did (original-code-facts sec. 6.4): the pile stands at most a few cm above the"
         " rim (0.215 m in a 0.18 m bin, measured), while the robot's right arm, which the camera sees over the bin's"
-        " corner, stands 0.39 m above the floor",
+        " corner, stands 0.33-0.39 m above the floor",
     )
     wall_clearance: float = Field(
         0.05, gt=0,
