@@ -39,6 +39,8 @@ from harnesspick.sim.layout import ENV_CONAFFINITY, ENV_CONTYPE, CellLayout, add
 
 log = logging.getLogger(__name__)
 
+_HAND_WAIT = 1.0  # m above the bin floor where the stirring hand waits, out of the way
+
 FILLING_VERSION = 2  # bump when the procedure changes, so cached scenes are not reused across versions
 
 
@@ -132,9 +134,9 @@ def _filling_model(layout: CellLayout, harness: HarnessSpec, n: int, rest_seed: 
     if cfg.stir_duration > 0:
         # A worker's hand and forearm: a vertical capsule on three slide joints, driven by position servos whose
         # force is limited to ``stir_force`` (a person pushes, a kinematic body would crush cables through walls).
-        # It waits 1 m above the bin until it stirs.
+        # It waits _HAND_WAIT above the bin until it stirs.
         c = layout.to_world(layout.main_bin.center)
-        hand = spec.worldbody.add_body(name="stirring_hand", pos=[c[0], c[1], c[2] + 1.0], gravcomp=1.0)
+        hand = spec.worldbody.add_body(name="stirring_hand", pos=[c[0], c[1], c[2] + _HAND_WAIT], gravcomp=1.0)
         hand.add_geom(name="stirring_hand", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[cfg.stir_radius, 0.15, 0],
                       pos=[0, 0, 0.15 + cfg.stir_radius], mass=0.5, contype=ENV_CONTYPE,
                       conaffinity=ENV_CONAFFINITY, friction=[0.5, 0.005, 0.0001])
@@ -260,8 +262,8 @@ def _stir(model, data, sim: Simulation, layout: CellLayout, rng: np.random.Gener
     def xy(t: float) -> list[float]:  # offset from the bin centre, where the hand waits above
         return [ax * np.sin(w * t + phase), ay * np.sin(2 * (w * t + phase))]
 
-    # Servo targets relative to the waiting pose, 1 m above the bin floor.
-    z_low, z_high = cfg.stir_height - 1.0, b.inner_size[2] + 0.05 - 1.0
+    # Servo targets relative to the waiting pose.
+    z_low, z_high = cfg.stir_height - _HAND_WAIT, b.inner_size[2] + 0.05 - _HAND_WAIT
     dt = model.opt.timestep
 
     def move(targets) -> None:

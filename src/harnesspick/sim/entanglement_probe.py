@@ -161,5 +161,5 @@ def drape_lift(
         d.mocap_pos[0] = [0.0, 0.0, 0.004 + lift_height * (k + 1) / steps]
         sim.step(1)
     sim.step(round(hold / timestep))
-    z = float(d.subtree_com[ids[0]][2])
+    z = float(GroundTruth(m, d, 1, CellLayout()).com(0)[2])  # whatever body roots the tree
     return DrapeResult(fraction, z > lift_height / 3, z)
