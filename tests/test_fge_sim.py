@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from harnesspick.perception.bin_roi import bin_roi, crop_frame
-from harnesspick.perception.depth_image import height_map_from_frame
+from harnesspick.perception.depth_image import floor_above, height_map_from_frame
 from harnesspick.perception.fge import FGEConfig, HandModel, detect_grasps
+from harnesspick.policy.config import PolicyConfig
 from harnesspick.sim.cell import SimCell
 
 
@@ -34,6 +35,9 @@ def test_fge_grasps_on_the_simulated_bin_lie_on_harnesses(tmp_path, seed):
     b = cell.cfg.layout.main_bin
     roi = bin_roi(frame.calibration, np.array(b.center), np.array(b.inner_size), b.center[2] + b.inner_size[2])
     hm = height_map_from_frame(crop_frame(frame, roi), floor_z=b.center[2])
+    # The camera sees the robot's right arm over the bin's corner at the home pose; as the policy does
+    # (methods.detect_candidates), what stands higher than the pile can be counts as floor.
+    hm = floor_above(hm, b.inner_size[2] + PolicyConfig().poses.pile_ceiling)
     result = detect_grasps(hm, FGEConfig(max_grasps=8))
     assert len(result) >= 3, result.message
     base = np.asarray(cell.cfg.layout.robot_base)
@@ -57,7 +61,6 @@ def test_fge_grasps_on_the_simulated_bin_lie_on_harnesses(tmp_path, seed):
 def test_the_policys_fge_finds_grasps_beside_the_scanners_shadows(tmp_path):
     """The simulated scanner leaves shadows (holes) beside the cables, where the fingers go. The policy's FGE treats
     them as floor, as the original did, and finds grasps in 15-harness bins where holes-as-obstacles finds fewer."""
-    from harnesspick.policy.config import PolicyConfig
     from harnesspick.policy.methods import detect_candidates
 
     cfg = PolicyConfig()

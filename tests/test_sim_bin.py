@@ -18,7 +18,7 @@ def cache(tmp_path_factory):
 
 
 @pytest.mark.parametrize("root", ["end", "middle"])
-@pytest.mark.parametrize("name,length,mass", [("medium", 0.74, 0.094), ("long", 1.20, 0.143)])
+@pytest.mark.parametrize("name,length,mass", [("medium", 0.74, 0.100), ("long", 1.20, 0.143)])
 def test_presets_have_nominal_length_and_mass(name, length, mass, root):
     spec = get_harness_spec(name).model_copy(update={"tree_root": root})
     ms = mujoco.MjSpec()
@@ -39,7 +39,8 @@ def test_a_harness_rooted_at_its_middle_moves_like_one_rooted_at_its_end():
 
     shapes = {}
     for root in ("end", "middle"):
-        spec = get_harness_spec("medium").model_copy(update={"rest_curvature": 0.0, "tree_root": root})
+        straight = {"rest_curvature": 0.0, "coil_diameter": 0.0, "tree_root": root}
+        spec = get_harness_spec("medium").model_copy(update=straight)
         n = spec.trunk_links()
         ms = mujoco.MjSpec()
         physics_options(ms)

@@ -113,7 +113,7 @@ class Grasp:
     level: float
     rank: int = 0
     pose: Pose | None = None
-    contact_u: float | None = None  # the object pixel between the jaws nearest their centre: the point grasped
+    contact_u: float | None = None  # the point grasped: the object pixel between the jaws nearest their centre
     contact_v: float | None = None
 
     @property
@@ -576,7 +576,9 @@ def _verify(
             g = _verify(hc, ht, ui + du, vi + dv, angle, level, score, hand, config, scale, margin_px, False)
             if g is not None:
                 return g
-    obj = vals > tip
+    # The grasped point: the pixel nearest the jaws' centre in the upper half of what stands between them (from the
+    # tips to the highest point k, at least hand_depth apart), so a floor pixel raised by noise is not taken for it.
+    obj = vals > (tip + k) / 2
     ox, oy = cx[ok][obj], cy[ok][obj]
     k_near = int(np.argmin(ox.astype(float) ** 2 + oy.astype(float) ** 2))
     return Grasp(float(ui), float(vi), angle, score, tip, k, level,

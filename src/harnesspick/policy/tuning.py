@@ -21,7 +21,7 @@ Readings of the ambiguous points (docs/closed-loop.md):
   to a value which closely approximates the weight of a single object"). So W = the median of L around the rank
   where that gradient is smallest (ties: the lowest rank), and F_fail's target is W + ``fail_margin`` (the
   success test is F_z^t < F_fail, so F_fail must sit just above one harness, as the initial 1 N does for the
-  ~0.92 N medium harness). F_fail moves toward the target by ``fail_rate`` per update (gradually, as in the
+  ~0.98 N medium harness). F_fail moves toward the target by ``fail_rate`` per update (gradually, as in the
   paper's Fig. 9) and **stops updating** once the target has moved less than ``fail_tol`` for ``fail_patience``
   updates in a row with F_fail within ``fail_tol`` of it ("the updating process is stopped when the gradient no
   longer changes").

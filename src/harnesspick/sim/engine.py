@@ -112,6 +112,19 @@ class Simulation:
                     f"body '{name}' moves at {vmax:.1f} m/s (> {self.max_speed} m/s) at t={d.time:.3f} s"
                 )
 
+    def keep_awake(self, body: int) -> None:
+        """Reset MuJoCo's sleep counter of ``body``'s kinematic tree to fully awake.
+
+        Call it when a constraint that held the tree is removed (a gripper letting go): a tree held still for a while
+        is "ready to sleep", and once it is no longer tied to an awake tree its island sleeps at the next step, in
+        mid-air, before gravity has moved it; nothing wakes it then. No effect when sleeping is off or the tree
+        sleeps already.
+        """
+        tree = int(self.model.body_treeid[body])
+        sleeping_on = bool(self.model.opt.enableflags & mujoco.mjtEnableBit.mjENBL_SLEEP)
+        if tree >= 0 and sleeping_on and self.data.tree_asleep[tree] < 0:
+            self.data.tree_asleep[tree] = -(1 + mujoco.mjMINAWAKE)
+
     def get_state(self) -> np.ndarray:
         """The full physics state (for save/restore of settled scenes)."""
         spec = mujoco.mjtState.mjSTATE_INTEGRATION

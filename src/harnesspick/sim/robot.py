@@ -911,6 +911,8 @@ class SimGripper:
         (checked every control period), or at once with ``now``: restoring contacts on a link still overlapping a
         pad would shoot it out."""
         self.sim.data.eq_active[self._weld] = 0
+        if self.held_body is not None:  # let go: it must fall, not sleep where it hung
+            self.sim.keep_awake(self.held_body)
         self.held_body = None
         if self._held_bits is not None and (now or self._clear_of_hand()):
             geoms, contype, conaffinity = self._held_bits
