@@ -1,8 +1,9 @@
 """Simulation speed: fill-and-settle time of a 40-harness bin, and the real-time factor while manipulating.
 
-Manipulation = the robot grasps the top-most harness, lifts it out of the pile and swings the wrist (J3, J4, J5 at the
-paper's theta0 = (pi/4, pi/3, pi/3), omega = pi/2 rad/s, n = 2) in a settled bin of 40 medium or 8 long
-harnesses. RTF = simulated seconds / wall seconds over the lift and the swing, one core.
+Manipulation = the robot grasps a harness as Lift-G does (the first FGE candidate that holds), lifts it out of the
+pile and swings the wrist (J3, J4, J5 at the paper's theta0 = (pi/4, pi/3, pi/3), omega = pi/2 rad/s, n = 2) in a
+settled bin of 40 medium or 8 long harnesses. RTF = simulated seconds / wall seconds over the lift and the swing,
+one core.
 Targets (issue 2): rtf_manip_medium40 >= 1.0, rtf_manip_long8 >= 2.0, settle_s_medium40 <= 60.
 
     python bench/bench_sim.py [--quick] [--timestep 0.004] [--iterations 20] [--tree-root middle] [--skip-settle]
@@ -23,11 +24,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # as harnesspick sets it; mujoco is i
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from harnesspick.primitives.pick import grasp, lift  # noqa: E402
+from harnesspick.experiments.demo import grasp_first_fge  # noqa: E402
+from harnesspick.primitives.pick import lift  # noqa: E402
 from harnesspick.sim.bin_filling import fill_bin  # noqa: E402
 from harnesspick.sim.cell import CellConfig, SimCell  # noqa: E402
 from harnesspick.sim.harness import get_harness_spec  # noqa: E402
-from harnesspick.sim.oracle import grasp_pose_on_link, safe_height, topmost_trunk_link  # noqa: E402
 
 _TIMERS = {"step": "mjTIMER_STEP", "collision": "mjTIMER_POS_COLLISION", "constraint_make": "mjTIMER_POS_MAKE",
            "solver": "mjTIMER_CONSTRAINT"}
@@ -47,12 +48,15 @@ def step_breakdown(before: dict, after: dict) -> dict:
 
 
 def manipulate(cell: SimCell) -> dict:
-    # The top-most cable link, grasped through the real gripper (ground-truth target: this is a speed
-    # measurement; FGE's own grasps are benchmarked in bench_fge.py).
-    _, body = topmost_trunk_link(cell)
+    # Grasped as Lift-G grasps (the policy's FGE candidates, the first that closes on something). The oracle's
+    # top-down grasp on the top-most link, used before, misses on the coiled medium bins (blocked by the ring beside
+    # it, or out of reach), and an empty hand measured nothing. A lift+swing without a harness is refused.
+    g, _ = grasp_first_fge(cell)
     arm, ft = cell.robot.right, cell.wrist_ft
-    grasp(arm, cell.robot.right_gripper, ft, grasp_pose_on_link(cell, body), safe_height(cell))
     held = cell.held("right")
+    if not held:
+        at = np.round(g.pose.position, 3).tolist()
+        raise SystemExit(f"the grasp at {at} closed on no harness: no RTF to measure")
     t_sim, t_wall = cell.sim.time, time.perf_counter()
     timers0 = _timers(cell.sim.data)
     lift(arm, ft, cell.cfg.layout.lift_point, f_stop=1e9, tilt=cell.cfg.layout.lift_tilt)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from harnesspick.experiments.demo import grasp_first_fge
 from harnesspick.policy.config import PolicyConfig
-from harnesspick.policy.methods import detect_candidates
 from harnesspick.primitives.pick import grasp, lift
 from harnesspick.primitives.transport import monitored_move
 from harnesspick.sim.cell import CellConfig, SimCell
@@ -88,29 +88,24 @@ def test_a_harness_let_go_falls_instead_of_sleeping_where_it_hung(cache):
 def test_lifting_in_a_15_harness_bin_is_felt_and_drags_neighbours(cache):
     """Across seeded 15-harness bins, lifting the top-most harness drags a neighbour in some of them (ideal
     grasp: the bin-calibration probe), and with the robot's own grasp (the policy's FGE candidates, the first that
-    closes on a harness, as Lift-G grasps) the wrist Fz rises above what the held harness weighs lifted free."""
+    closes on something, as Lift-G grasps) the wrist Fz rises above what the held harness weighs lifted free."""
     from harnesspick.sim.bin_filling import fill_bin
     from harnesspick.sim.entanglement_probe import lift_probe
 
-    pc = PolicyConfig()
     dragged, above_free, held = [], [], 0
     for seed in range(6):
         sb = fill_bin(get_harness_spec("medium"), 15, seed, cache_dir=cache)
         dragged.append(lift_probe(CellConfig().layout, sb).entangled)
         cell = SimCell(sb, CellConfig())
-        arm, gripper = cell.robot.right, cell.robot.right_gripper
-        _, found = detect_candidates(cell.camera, pc, max_grasps=pc.loop.max_grasp_candidates)
-        grasped: list[int] = []
-        for g in found.grasps:
-            log = grasp(arm, gripper, cell.wrist_ft, g.pose, pc.poses.safe_height, f_max=pc.thresholds.f_max)
-            grasped = cell.held("right") if log.ok else []
-            if grasped:
-                break
-            gripper.open()
-            monitored_move(arm, cell.wrist_ft, (*g.pose.position[:2], pc.poses.safe_height), None, float("inf"), 0.5)
+        try:
+            grasp_first_fge(cell, max_candidates=PolicyConfig().loop.max_grasp_candidates)
+        except RuntimeError:
+            pass  # no candidate closed on anything: counts as not held
+        grasped = cell.held("right")
         if grasped:
             held += 1
-            lg = lift(arm, cell.wrist_ft, cell.cfg.layout.lift_point, f_stop=1e9, tilt=cell.cfg.layout.lift_tilt)
+            lay = cell.cfg.layout
+            lg = lift(cell.robot.right, cell.wrist_ft, lay.lift_point, f_stop=1e9, tilt=lay.lift_tilt)
             weight = sum(cell.truth.masses[i] for i in grasped) * G
             above_free.append(max(s.fz for s in lg.forces) > 1.2 * weight)
         cell.close()

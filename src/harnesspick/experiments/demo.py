@@ -49,6 +49,29 @@ def view_and_detect(cell, png: str | Path | None = None, max_candidates: int = 1
     return result
 
 
+def grasp_first_fge(cell, max_candidates: int = 10, hand: HandModel | None = None, png: str | Path | None = None):
+    """Grasp with the right hand as Lift-G does: the policy's FGE candidates in rank order, the first that closes on
+    something (jaws not met); after a miss the hand opens and backs out above the bin. Returns (grasp, grasp log);
+    raises RuntimeError naming each candidate's failure when none holds anything."""
+    result = view_and_detect(cell, png, max_candidates, hand)
+    if not result.grasps:
+        raise RuntimeError(f"FGE found no grasp: {result.message}")
+    arm, gripper = cell.robot.right, cell.robot.right_gripper
+    b = cell.cfg.layout.main_bin
+    safe = b.center[2] + b.inner_size[2] + 0.10
+    tried = []
+    for g in result.grasps:
+        log = grasp(arm, gripper, cell.wrist_ft, g.pose, safe_height=safe)
+        if log.ok and gripper.width() > EMPTY_WIDTH:
+            return g, log
+        # Unreachable, blocked, or closed on nothing (jaws met): open, back out above the bin, try the next one.
+        tried.append(f"#{g.rank}: {log.message or 'closed on nothing'}")
+        gripper.open()
+        p = arm.tool_pose()
+        arm.move_tool(Pose(np.array([p.position[0], p.position[1], safe]), p.quaternion))
+    raise RuntimeError("no FGE grasp held anything: " + "; ".join(tried))
+
+
 def pick_and_lift(cell, out_dir: str | Path, f_stop: float = 3.0,
                   max_candidates: int = 10, hand: HandModel | None = None) -> DemoResult:
     """One grasp-and-lift on ``cell`` (a :class:`harnesspick.sim.cell.SimCell`), outputs written to ``out_dir``."""
@@ -59,30 +82,10 @@ def pick_and_lift(cell, out_dir: str | Path, f_stop: float = 3.0,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     lay = cell.cfg.layout
-    b = lay.main_bin
-    floor_z = b.center[2]
-    result = view_and_detect(cell, out / "grasps.png", max_candidates, hand)
-    if not result.grasps:
-        raise RuntimeError(f"FGE found no grasp: {result.message}")
-    arm, gripper = cell.robot.right, cell.robot.right_gripper
-    ft = cell.wrist_ft  # gravity-compensated: the lift tilts the hand
     coms0 = cell.truth.coms()
-    chosen = None
-    safe = floor_z + b.inner_size[2] + 0.10
-    tried = []
-    for g in result.grasps:
-        log = grasp(arm, gripper, ft, g.pose, safe_height=safe)
-        if log.ok and gripper.width() > EMPTY_WIDTH:
-            chosen = (g, log)
-            break
-        # Unreachable, blocked, or closed on nothing (jaws met): open, back out above the bin, try the next one.
-        tried.append(f"#{g.rank}: {log.message or 'closed on nothing'}")
-        gripper.open()
-        p = arm.tool_pose()
-        arm.move_tool(Pose(np.array([p.position[0], p.position[1], safe]), p.quaternion))
-    if chosen is None:
-        raise RuntimeError("no FGE grasp held anything: " + "; ".join(tried))
-    g, glog = chosen
+    g, glog = grasp_first_fge(cell, max_candidates, hand, out / "grasps.png")
+    arm = cell.robot.right
+    ft = cell.wrist_ft  # gravity-compensated: the lift tilts the hand
     llog = lift(arm, ft, lay.lift_point, f_stop=f_stop, tilt=lay.lift_tilt)
     cell.robot.hold(0.5)
     fz = np.array([s.fz for s in llog.forces]) if llog.forces else np.zeros(1)
