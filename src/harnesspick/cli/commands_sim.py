@@ -20,15 +20,15 @@ def demo_command(
     harness: str = typer.Option("medium", help="harness preset (medium, long) or a YAML/JSON file"),
     n: int = typer.Option(15, min=1, help="harnesses in the bin"),
     seed: int = typer.Option(0, help="bin seed (same seed, same bin)"),
-    attempts: int = typer.Option(2, "--attempts", "-N", min=1, help="Ours-G attempts, one after the other"),
+    attempts: int = typer.Option(1, "--attempts", "-N", min=1, help="attempts, one after the other on the same bin"),
     method: str = typer.Option("Ours-G", help="the method the attempts use"),
     video: bool = typer.Option(True, help="write a video per attempt (attempt_XXX.mp4)"),
     out: Path = typer.Option(Path("runs/demo"), help="output folder"),
     lift_only: bool = typer.Option(False, help="only FGE, grasp and a force-monitored lift (attempt.json)"),
     f_stop: float = typer.Option(3.0, help="with --lift-only: stop the lift when Fz exceeds this (N)"),
 ) -> None:
-    """Fill a bin (cached after the first run), then pick from it: a few closed-loop (Ours-G) attempts, one
-    after the other (the Emptying task), with the FGE grasps of the first view, force plots and videos."""
+    """Fill a bin (cached after the first run), then pick from it: one closed-loop (Ours-G) attempt, or ``-N``
+    of them one after the other (the Emptying task), with the FGE grasps of the first view, force plots and videos."""
     from harnesspick.sim.cell import SimCell
 
     t0 = time.perf_counter()
