@@ -577,8 +577,8 @@ def _verify(
             if g is not None:
                 return g
     # The grasped point: the pixel nearest the jaws' centre in the upper half of what stands between them (from the
-    # tips to the highest point k, at least hand_depth apart), so a floor pixel raised by noise is not taken for it.
-    obj = vals > (tip + k) / 2
+    # tips to the highest point k, which is among them), so a floor pixel raised by noise is not taken for it.
+    obj = vals >= (tip + k) / 2
     ox, oy = cx[ok][obj], cy[ok][obj]
     k_near = int(np.argmin(ox.astype(float) ** 2 + oy.astype(float) ** 2))
     return Grasp(float(ui), float(vi), angle, score, tip, k, level,
