@@ -53,15 +53,17 @@ def grasp_first_fge(cell, max_candidates: int = 10, hand: HandModel | None = Non
     """Grasp with the right hand as Lift-G does: the policy's FGE candidates in rank order, the first that closes on
     something (jaws not met); after a miss the hand opens and backs out above the bin. Returns (grasp, grasp log);
     raises RuntimeError naming each candidate's failure when none holds anything."""
+    from harnesspick.policy.config import PolicyConfig
+
     result = view_and_detect(cell, png, max_candidates, hand)
     if not result.grasps:
         raise RuntimeError(f"FGE found no grasp: {result.message}")
     arm, gripper = cell.robot.right, cell.robot.right_gripper
-    b = cell.cfg.layout.main_bin
-    safe = b.center[2] + b.inner_size[2] + 0.10
+    cfg = PolicyConfig()
+    safe = cfg.poses.safe_height
     tried = []
     for g in result.grasps:
-        log = grasp(arm, gripper, cell.wrist_ft, g.pose, safe_height=safe)
+        log = grasp(arm, gripper, cell.wrist_ft, g.pose, safe_height=safe, f_max=cfg.thresholds.f_max)
         if log.ok and gripper.width() > EMPTY_WIDTH:
             return g, log
         # Unreachable, blocked, or closed on nothing (jaws met): open, back out above the bin, try the next one.
