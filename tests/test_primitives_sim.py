@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -180,6 +181,8 @@ def test_runner_resumes_after_a_kill_without_losing_finished_attempts(cache, tmp
     first = run_attempts("Lift-G", 1, out, n_objects=3, seed=2, cache_dir=cache)
     with out.open("a") as f:
         f.write('{"attempt": 1, "method": "Lift-G", "trunc')  # killed while writing attempt 1
+    # ... and its bin state had been staged but not committed: the resume must not take it for attempt 0's.
+    np.savez(out.with_suffix(".state.next.npz"), state=np.zeros(3), attempt=1, bin_seed=2)
     seen = []
     recs = run_attempts("Lift-G", 2, out, n_objects=3, seed=2, cache_dir=cache,
                         on_record=lambda rec, res: seen.append((rec["attempt"], res is None)))
@@ -188,6 +191,68 @@ def test_runner_resumes_after_a_kill_without_losing_finished_attempts(cache, tmp
     assert recs[0] == first[0]
     assert [r["attempt"] for r in read_records(out)] == [0, 1]
     json.loads(out.read_text().splitlines()[-1])
+
+
+def test_the_standard_task_keeps_a_failed_bin_and_reloads_after_a_success(cache, tmp_path, monkeypatch):
+    """The paper's Standard task: after a failure that left every harness in the bin the next attempt starts from that
+    bin as it was left; after a success the delivered harness is poured back in and the bin shuffled, so every
+    attempt starts with all N in the main bin; a resumed run continues on the same bin."""
+    from harnesspick.policy.closed_loop import AttemptResult
+    from harnesspick.policy.methods import PickingMethod
+
+    real_attempt = PickingMethod.attempt
+    script = iter(["nudge", "real", "real"])
+    starts: list[np.ndarray] = []  # every harness body's position at the start of each attempt
+    left: list[np.ndarray] = []  # ... and at the end of the scripted failure
+
+    def bodies(cell) -> np.ndarray:
+        return cell.sim.data.xpos[np.concatenate(cell.truth.body_ids)].copy()
+
+    def scripted(self, devices, camera, tracker):
+        cell = current["cell"]
+        starts.append(bodies(cell))
+        if next(script) == "real":
+            return real_attempt(self, devices, camera, tracker)
+        # A failed attempt that disturbed the bin: harness 0 turned by 0.15 rad about the vertical through its centre
+        # of mass, raised 2 cm clear of the pile and dropped back; nothing picked.
+        m, d = cell.sim.model, cell.sim.data
+        adr = m.jnt_qposadr[m.body_jntadr[m.body("h0_root").id]]
+        c = cell.truth.com(0)
+        a = 0.15
+        rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+        d.qpos[adr : adr + 3] = c + rz @ (d.qpos[adr : adr + 3] - c) + [0, 0, 0.02]
+        qz, q = np.array([np.cos(a / 2), 0, 0, np.sin(a / 2)]), d.qpos[adr + 3 : adr + 7].copy()
+        mujoco.mju_mulQuat(d.qpos[adr + 3 : adr + 7], qz, q)
+        mujoco.mj_forward(m, d)
+        cell.robot.hold(1.5)
+        left.append(bodies(cell))
+        res = AttemptResult(outcome="nothing_grasped", message="scripted failure")
+        res.thresholds_before = res.thresholds_after = self.tuner.snapshot()
+        return res
+
+    from harnesspick.sim.cell import SimCell
+
+    current: dict = {}
+
+    def factory(h, k, s):
+        current["cell"] = SimCell.create(h, n=k, seed=s, cache_dir=cache)
+        return current["cell"]
+
+    monkeypatch.setattr(PickingMethod, "attempt", scripted)
+    out = tmp_path / "std.jsonl"
+    recs = run_attempts("Lift-G", 2, out, n_objects=2, seed=0, cell_factory=factory)
+    assert recs[0]["truth"]["failure_mode"] == "A" and "reload" not in recs[0], recs[0]["truth"]
+    # Attempt 1 starts on the bin as the failure left it, not on a re-poured or fresh one.
+    assert np.abs(starts[1] - starts[0]).max() > 0.01
+    np.testing.assert_allclose(starts[1], left[0], atol=0.003)
+    assert all(r["bin_seed"] == 0 and r["task"] == "standard" for r in recs)
+    if recs[1]["truth"]["success"]:
+        assert recs[1]["reload"]["poured_again"] == [recs[1]["truth"]["locations_after"].index("goal_bin")]
+    # Resume: attempt 2 runs on the bin as attempt 1 (and its reload) left it.
+    end_of_1 = bodies(current["cell"])
+    recs = run_attempts("Lift-G", 3, out, n_objects=2, seed=0, cell_factory=factory)
+    np.testing.assert_allclose(starts[2], end_of_1, atol=1e-6)
+    assert recs[2]["truth"]["locations_before"] == ["main_bin", "main_bin"]
 
 
 def test_contact_guard_trips_on_a_change_of_the_wrist_force_not_on_its_offset():

@@ -233,6 +233,44 @@ def test_fill_config_is_validated():
         fill_bin(get_harness_spec("medium"), 0, 0, CellLayout())
 
 
+def test_reloading_pours_back_what_left_the_bin_and_keeps_the_rest_of_the_pile(cache):
+    """The Standard task's reload: a harness carried to the goal bin (and one dropped beside the bin) is poured in
+    again, the others stay in their pile (moved only by the shake), every harness ends inside at rest, and the same
+    seed gives the same reloaded bin."""
+    from harnesspick.sim.bin_filling import SettledBin, harness_qpos, reload_bin
+    from harnesspick.sim.cell import SimCell
+
+    cell = SimCell.create("medium", n=5, seed=3, cache_dir=cache)
+    coms0 = cell.truth.coms()
+    m, d = cell.sim.model, cell.sim.data
+    goal = cell.cfg.layout.to_world(cell.cfg.layout.goal_bin.center)
+    for i, dx in ((1, 0.0), (3, 0.35)):  # harness 1 into the goal bin, harness 3 hanging over the main bin's -x rim
+        root = m.body_jntadr[m.body(f"h{i}_root").id]
+        adr = m.jnt_qposadr[root]
+        shift = (goal + [0, 0, 0.1] - cell.truth.com(i)) if dx == 0 else np.array([-dx, 0, 0])
+        d.qpos[adr : adr + 3] += shift
+    mujoco.mj_forward(m, d)
+    assert cell.truth.location(1) == "goal_bin" and cell.truth.location(3) != "main_bin"
+    current = SettledBin(cell.harness, cell.n, cell.bin.seed, cell.bin.rest_seed, harness_qpos(m, d))
+    a = reload_bin(current, seed=5)
+    b = reload_bin(current, seed=5)
+    assert a.stats["poured_again"] == [1, 3]
+    for k in a.qpos:
+        np.testing.assert_array_equal(a.qpos[k], b.qpos[k])
+    sb = cell.reload(5)
+    assert cell.truth.locations() == ["main_bin"] * 5
+    cell.robot.hold(0.5)
+    from harnesspick.sim.engine import body_speeds
+
+    assert body_speeds(m, d, np.concatenate(cell.truth.body_ids)).max() < 0.05
+    moved = np.linalg.norm(cell.truth.coms()[:, :2] - coms0[:, :2], axis=1)
+    assert sb.stats["poured_again"] == [1, 3]
+    # The kept harnesses are shaken, not re-poured: each stays within a few cm of where it lay (a re-pour puts a
+    # harness anywhere in the 30 x 56 cm bin).
+    assert moved[[0, 2, 4]].max() < 0.08, moved
+    cell.close()
+
+
 def test_stirring_by_hand_rearranges_the_pile_and_leaves_a_valid_bin(tmp_path):
     """The stirring hand moves through the pile (it changes the settled scene of the same seed) and leaves every
     harness in the bin, at rest, with no hand in the scene the robot sees."""

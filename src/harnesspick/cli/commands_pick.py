@@ -57,20 +57,23 @@ def pick_command(
     attempts: int = typer.Option(3, "--attempts", "-N", min=1, help="number of attempts"),
     harness: str = typer.Option("medium", help="harness preset (medium, long) or a YAML/JSON file"),
     n: int = typer.Option(15, min=1, help="harnesses in the bin"),
-    seed: int = typer.Option(0, help="bin seed (standard task: attempt i uses seed + i)"),
-    task: str = typer.Option("standard", help="standard (fresh bin per attempt) or emptying (one bin)"),
+    seed: int = typer.Option(0, help="bin seed (fresh: attempt i uses seed + i)"),
+    task: str = typer.Option(
+        "standard", help="standard (one bin, reloaded and shuffled after each success, as the paper), emptying (one"
+        " bin, nothing put back) or fresh (a new bin per attempt)"),
     config: Path | None = typer.Option(None, help="policy config YAML (may start with 'preset: original')"),
     preset: str = typer.Option("paper", help="paper or original (ignored with --config)"),
     out: Path = typer.Option(Path("runs/pick"), help="output folder: attempts.jsonl and force plots"),
     video: bool = typer.Option(False, help="also write a video per attempt (attempt_XXX.mp4, ~0.1 s per frame)"),
 ) -> None:
     """Run attempts (resuming an interrupted run in the same folder), print outcomes, write records and plots."""
+    from harnesspick.experiments.attempt import TASKS
     from harnesspick.policy.config import PolicyConfig
     from harnesspick.policy.methods import available_methods
 
     if method not in available_methods():
         raise typer.BadParameter(f"unknown method {method!r}; available: {', '.join(available_methods())}")
-    if task not in ("standard", "emptying"):
-        raise typer.BadParameter("task must be 'standard' or 'emptying'")
+    if task not in TASKS:
+        raise typer.BadParameter(f"task must be one of {', '.join(TASKS)}, got {task!r}")
     cfg = PolicyConfig.from_yaml(config) if config else PolicyConfig.preset(preset)  # type: ignore[arg-type]
     run_and_report(method, attempts, harness=harness, n=n, seed=seed, task=task, cfg=cfg, out=out, video=video)

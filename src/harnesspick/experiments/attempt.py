@@ -13,9 +13,19 @@ never sees -- how many harnesses reached the goal bin and the failure mode:
 
 :func:`run_attempts` appends one line per finished attempt and flushes it, so a killed run loses at most the
 attempt in progress; run again with the same file and it resumes after the last finished attempt, restoring the
-tuned thresholds from that record. Tasks: ``standard`` (attempt i on a fresh bin with seed ``seed + i``, as the
-paper reloads and shuffles the bin), ``emptying`` (all attempts on one bin; its physics state is checkpointed next to
-the JSONL file after every attempt so a resumed run continues on the same bin).
+tuned thresholds from that record. Tasks (paper Sec. IV-B):
+
+* ``standard``: one bin of N harnesses, kept full. After each success -- and after any attempt that left a harness
+  outside the main bin -- the bin is reloaded: what left it is poured in again and the bin is shuffled
+  (:meth:`SimCell.reload`), as the paper does ("after each successful picking, we reload the bin with the same number
+  of wire harnesses and randomly shuffle them"). After a failure that left every harness in the bin, the next attempt
+  starts from the bin as the failure left it, tangles and all. A diverged attempt (whose state MuJoCo reset) goes on
+  with a fresh bin of seed ``seed + i + 1``.
+* ``emptying``: all attempts on one bin, nothing put back, until the main bin is empty (or ``n`` attempts).
+* ``fresh``: attempt i on a fresh bin of seed ``seed + i`` (independent attempts; not a task of the paper).
+
+For ``standard`` and ``emptying`` the bin's physics state is checkpointed next to the JSONL file after every
+attempt, so a resumed run continues on the same bin.
 """
 
 from __future__ import annotations
@@ -35,7 +45,8 @@ from harnesspick.policy.methods import PickingMethod, make_method
 from harnesspick.primitives.pick import PrimitiveLog
 from harnesspick.sim.engine import SimulationDiverged
 
-Task = Literal["standard", "emptying"]
+Task = Literal["standard", "emptying", "fresh"]
+TASKS = ("standard", "emptying", "fresh")
 RECORD_VERSION = 1
 
 
@@ -170,6 +181,8 @@ def run_attempts(
     """
     from harnesspick.sim.cell import SimCell
 
+    if task not in TASKS:
+        raise ValueError(f"task must be one of {TASKS}, got {task!r}")
     make_cell = cell_factory or (lambda h, k, s: SimCell.create(h, n=k, seed=s, cache_dir=cache_dir))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -185,23 +198,25 @@ def run_attempts(
         if on_record:
             on_record(r, None)
     finished = {r["attempt"] for r in done}
-    cell = None
-    state_file = out.with_suffix(".state.npy")
+    checkpoint = _Checkpoint(out)
+    cell, bin_seed = None, seed
+    if task != "fresh" and done:
+        cell, bin_seed = checkpoint.resume(make_cell, harness, n_objects, done[-1])
     for i in range(n):
         if i in finished:
             continue
-        if task == "standard":
+        if task == "emptying" and done and _emptied(done[-1]):
+            break
+        if task == "fresh":
             if cell is not None:
                 cell.close()
-            cell = make_cell(harness, n_objects, seed + i)
+            bin_seed = seed + i
+            cell = make_cell(harness, n_objects, bin_seed)
         elif cell is None:
-            cell = make_cell(harness, n_objects, seed)
-            if state_file.exists() and finished:
-                cell.sim.set_state(np.load(state_file))
-                cell.robot.hold(0.0)
-        meta = {"task": task, "harness": harness, "n_objects": n_objects,
-                "bin_seed": seed + i if task == "standard" else seed}
+            cell = make_cell(harness, n_objects, bin_seed)
+        meta = {"task": task, "harness": harness, "n_objects": n_objects, "bin_seed": bin_seed}
         video = _start_video(cell, Path(video_dir) / f"attempt_{i:03d}.mp4") if video_dir is not None else None
+        before_state = cell.sim.get_state() if task == "emptying" else None
         try:
             rec, res = attempt_record(method, cell, i, meta)
         finally:
@@ -217,21 +232,90 @@ def run_attempts(
                             f_fail=rec["thresholds_after"]["f_fail"],
                             title=f"{method_name} attempt {i}: {rec['outcome']}, n_goal {rec['truth']['n_goal']}")
             rec["force_plot"] = str(pth)
+        diverged = rec["outcome"] == "diverged"
+        if task == "standard":
+            if diverged:  # MuJoCo reset the state: the bin cannot go on; the next attempt gets a fresh one
+                cell.close()
+                bin_seed = seed + i + 1
+                cell = make_cell(harness, n_objects, bin_seed)
+                rec["reload"] = {"fresh_bin_seed": bin_seed}
+            elif rec["truth"]["success"] or any(loc != "main_bin" for loc in rec["truth"]["locations_after"]):
+                t0 = time.perf_counter()
+                sb = cell.reload(_reload_seed(seed, i))
+                rec["reload"] = {"poured_again": sb.stats.get("poured_again", []),
+                                 "wall_s": round(time.perf_counter() - t0, 2)}
+        if task == "emptying" and diverged:  # a rerun goes on from the state before this attempt
+            cell.sim.set_state(before_state)
+        if task != "fresh":
+            checkpoint.stage(cell, i, bin_seed)
         with out.open("a") as f:
             f.write(json.dumps(rec, default=_jsonable) + "\n")
             f.flush()
-        if task == "emptying":
-            if rec["outcome"] == "diverged":
-                raise SimulationDiverged(
-                    f"attempt {i} of the emptying run diverged (recorded in {out}); the bin cannot be continued "
-                    f"from a reset simulation. Rerunning resumes from the state before attempt {i}.")
-            np.save(state_file, cell.sim.get_state())
+        checkpoint.commit()
+        if task == "emptying" and diverged:
+            raise SimulationDiverged(
+                f"attempt {i} of the emptying run diverged (recorded in {out}); the bin cannot be continued "
+                f"from a reset simulation. Rerunning resumes from the state before attempt {i}.")
         done.append(rec)
         if on_record:
             on_record(rec, res)
+        if task == "emptying" and _emptied(rec):
+            break  # further attempts would only grasp at an empty bin
     if cell is not None:
         cell.close()
     return sorted(done, key=lambda r: r["attempt"])
+
+
+def _emptied(rec: dict) -> bool:
+    """True if the attempt left no harness in the main bin."""
+    after = rec["truth"]["locations_after"]
+    return after is not None and "main_bin" not in after
+
+
+def _reload_seed(seed: int, attempt: int) -> int:
+    """The seed of the reload after ``attempt`` of a standard run of ``seed``: reproducible, and the same on resume."""
+    return int(np.random.SeedSequence([seed, attempt, 2]).generate_state(1)[0])
+
+
+class _Checkpoint:
+    """The bin's state after the last finished attempt, next to the JSONL file (``<out>.state.npz``).
+
+    Staged before the attempt's record is written and committed after it, so a kill between the two leaves the state
+    that matches the last record: resuming never runs an attempt on a bin that already moved on.
+    """
+
+    def __init__(self, out: Path):
+        self.path = out.with_suffix(".state.npz")
+        self.staged = out.with_suffix(".state.next.npz")
+
+    def stage(self, cell: Any, attempt: int, bin_seed: int) -> None:
+        with self.staged.open("wb") as f:
+            np.savez(f, state=cell.sim.get_state(), attempt=attempt, bin_seed=bin_seed)
+
+    def commit(self) -> None:
+        if self.staged.exists():
+            self.staged.replace(self.path)
+
+    def resume(self, make_cell: Callable[..., Any], harness: str, n_objects: int, last: dict) -> tuple[Any, int]:
+        """The cell as the last finished attempt (record ``last``) left it, and its bin seed."""
+        for p in (self.staged, self.path):  # a staged state whose record was written is the newest
+            if not p.exists():
+                continue
+            try:
+                with np.load(p) as z:
+                    state, attempt, bin_seed = z["state"], int(z["attempt"]), int(z["bin_seed"])
+            except Exception as e:  # noqa: BLE001
+                raise RuntimeError(f"cannot resume: the bin checkpoint {p} is unreadable ({e})") from e
+            if attempt == last["attempt"]:
+                cell = make_cell(harness, n_objects, bin_seed)
+                cell.sim.set_state(state)
+                cell.robot.hold(0.0)
+                if p == self.staged:
+                    self.commit()
+                return cell, bin_seed
+        raise RuntimeError(
+            f"cannot resume: no bin checkpoint after attempt {last['attempt']} next to the records "
+            f"({self.path}); the bin those records leave cannot be rebuilt. Move the JSONL file away to start anew.")
 
 
 def summarize(records: list[dict]) -> dict:

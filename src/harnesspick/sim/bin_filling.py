@@ -232,7 +232,7 @@ def _max_speed(model, data, released: list[int]) -> float:
     return float(body_speeds(model, data, ids).max())
 
 
-def _inside_bin(model, data, layout: CellLayout, n: int) -> list[int]:
+def _outside_bin(model, data, layout: CellLayout, n: int) -> list[int]:
     """Indices of harnesses with any body outside the main bin's walls (x-y) or below its floor."""
     b = layout.main_bin
     c = layout.to_world(b.center)
@@ -285,7 +285,21 @@ def _stir(model, data, sim: Simulation, layout: CellLayout, rng: np.random.Gener
     sim.step(round(0.2 / dt))
 
 
-def _pour_once(layout, harness, n, seed, rest_seed, cfg) -> SettledBin:
+def harness_qpos(model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, np.ndarray]:
+    """The joint positions of every harness in a model (filling model or cell), by joint name."""
+    qpos = {}
+    for j in range(model.njnt):
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
+        if name and name.startswith("h") and name[1:2].isdigit():
+            adr = model.jnt_qposadr[j]
+            size = 7 if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE else 1
+            qpos[name] = data.qpos[adr : adr + size].copy()
+    return qpos
+
+
+def _pour_once(layout, harness, n, seed, rest_seed, cfg, keep: dict[str, np.ndarray] | None = None) -> SettledBin:
+    """Pour, (stir,) shake and settle. With ``keep`` (harness joint positions of a bin in use), the harnesses lying
+    wholly inside the main bin stay where ``keep`` has them and only the others are poured on top."""
     t0 = time.perf_counter()
     model = _filling_model(layout, harness, n, rest_seed, cfg)
     data = mujoco.MjData(model)
@@ -295,9 +309,24 @@ def _pour_once(layout, harness, n, seed, rest_seed, cfg) -> SettledBin:
     floor_z = layout.to_world(layout.main_bin.center)[2]
     shaker = model.body("main_bin_shaker").mocapid[0]
     released: list[int] = []
+    to_pour = list(range(n))
+    if keep is not None:
+        parked = data.qpos.copy()
+        SettledBin(harness, n, seed, rest_seed, keep).apply(model, data)
+        to_pour = _outside_bin(model, data, layout, n)
+        for i in to_pour:  # back to its parking spot, to be poured in again
+            for b in harness_body_ids(model, i):
+                for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b]):
+                    adr = model.jnt_qposadr[j]
+                    size = 7 if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE else 1
+                    data.qpos[adr : adr + size] = parked[adr : adr + size]
+        released = [i for i in range(n) if i not in to_pour]
+        for i in released:
+            model.body_gravcomp[harness_body_ids(model, i)] = 0.0
+        mujoco.mj_forward(model, data)
     steps_per_pour = max(1, round(cfg.pour_interval / cfg.timestep))
     wait_steps = max(1, round(0.02 / cfg.timestep))
-    for i in range(n):
+    for i in to_pour:
         waited = 0.0
         while not _release(model, data, i, rng, layout, released, cfg):
             sim.step(wait_steps)
@@ -335,16 +364,10 @@ def _pour_once(layout, harness, n, seed, rest_seed, cfg) -> SettledBin:
     if not settled:
         raise _Rejected(f"did not settle within {cfg.settle_timeout} s "
                         f"(max speed {_max_speed(model, data, released):.3f} m/s)")
-    outside = _inside_bin(model, data, layout, n)
+    outside = _outside_bin(model, data, layout, n)
     if outside:
         raise _Rejected(f"harnesses {outside} ended outside the bin")
-    qpos = {}
-    for j in range(model.njnt):
-        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
-        if name and name.startswith("h"):
-            adr = model.jnt_qposadr[j]
-            size = 7 if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE else 1
-            qpos[name] = data.qpos[adr : adr + size].copy()
+    qpos = harness_qpos(model, data)
     stats = {
         "sim_time_s": float(data.time),
         "settle_time_s": t_settle,
@@ -352,6 +375,8 @@ def _pour_once(layout, harness, n, seed, rest_seed, cfg) -> SettledBin:
         "pile_top_above_floor_m": _pile_top(model, data, released, floor_z) - floor_z,
         "ncon": int(data.ncon),
     }
+    if keep is not None:
+        stats["poured_again"] = to_pour
     return SettledBin(harness, n, seed, rest_seed, qpos, stats)
 
 
@@ -405,6 +430,37 @@ def fill_bin(
         _save(cache, sb)
         return sb
     raise BinFillError(f"no valid bin of {n} '{harness.name}' harnesses for seed {seed}: " + "; ".join(reasons))
+
+
+def reload_bin(
+    current: SettledBin, seed: int, layout: CellLayout | None = None, cfg: FillConfig | None = None
+) -> SettledBin:
+    """Reload a bin in use, as the paper's Standard task does after each success.
+
+    ``current`` holds the harness joint positions as an attempt left them. Every harness not lying wholly inside the
+    main bin (delivered, thrown out, on the rim, still held) is poured in again on top of the pile by the filling
+    procedure, and the bin is then shuffled and settled by it as well (``cfg``: stirring if configured, the shake).
+    The harnesses already inside keep their tangles. Deterministic in ``seed``; rejected scenes are re-poured from a
+    derived seed, and :class:`BinFillError` names the reasons if none settles.
+    """
+    layout = layout or CellLayout()
+    cfg = cfg or FillConfig()
+    reasons = []
+    for attempt in range(cfg.max_retries + 1):
+        sub = int(np.random.SeedSequence([seed, attempt, 7]).generate_state(1)[0])
+        try:
+            sb = _pour_once(layout, current.harness, current.n, sub, current.rest_seed, cfg, keep=current.qpos)
+        except (_Rejected, SimulationDiverged) as e:
+            reasons.append(f"attempt {attempt}: {e}")
+            log.info("reloaded scene rejected (%s); re-pouring", e)
+            continue
+        sb.seed = current.seed
+        sb.stats["reload_seed"] = seed
+        sb.stats["attempts"] = attempt + 1
+        sb.stats["rejections"] = reasons
+        return sb
+    raise BinFillError(f"could not reload the bin of {current.n} '{current.harness.name}' harnesses (seed {seed}): "
+                       + "; ".join(reasons))
 
 
 def _cache_path(cache_dir: str | Path | None) -> Path:

@@ -19,7 +19,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from harnesspick.devices.gravity import GravityCompensatedSensor
-from harnesspick.sim.bin_filling import FillConfig, SettledBin, add_harnesses, fill_bin
+from harnesspick.sim.bin_filling import FillConfig, SettledBin, add_harnesses, fill_bin, harness_qpos, reload_bin
 from harnesspick.sim.camera import SimDepthCamera, add_camera
 from harnesspick.sim.engine import Simulation
 from harnesspick.sim.ft_sensor import FTSensorConfig, SimForceTorqueSensor
@@ -143,6 +143,26 @@ class SimCell:
         self.sim.remove_hooks_of(self.ft)  # a fresh sensor: no samples from the rewound timeline
         self._new_wrist_sensor()
 
+    def reload(self, seed: int) -> SettledBin:
+        """Reload the bin as the paper's Standard task does after a success: every harness not wholly inside the main
+        bin (delivered, thrown out, still held) is poured in again and the bin is shuffled and settled
+        (:func:`~harnesspick.sim.bin_filling.reload_bin`, deterministic in ``seed``). The robot is set back home with
+        open hands; the reloaded bin becomes the one :meth:`reset` restores. Takes seconds: the pour, shake and settle
+        run in the robot-free filling model."""
+        for g in (self.robot.left_gripper, self.robot.right_gripper):
+            g.forget_grasp()
+        current = SettledBin(self.harness, self.n, self.bin.seed, self.bin.rest_seed,
+                             harness_qpos(self.sim.model, self.sim.data))
+        sb = reload_bin(current, seed, self.cfg.layout, self.cfg.fill)
+        self.bin = sb
+        self.sim.data.qvel[:] = 0.0
+        self._home()
+        sb.apply(self.sim.model, self.sim.data)
+        self.sim.remove_hooks_of(self.ft)
+        self._new_wrist_sensor()
+        self._initial = self.sim.get_state()
+        return sb
+
     def _new_wrist_sensor(self) -> None:
         """``ft``: the simulated wrist sensor; ``wrist_ft``: the same as the policy reads it, gravity-compensated for
         the hand's tilt (devices.gravity)."""
@@ -150,6 +170,8 @@ class SimCell:
         self.wrist_ft = GravityCompensatedSensor(self.ft, self.robot.right, self.ft.hand_load())
 
     def _home(self) -> None:
+        for g in (self.robot.left_gripper, self.robot.right_gripper):
+            g.forget_grasp()  # a restored scene has no grasp: the weld's state and the held link's contacts go too
         self.robot.set_joints(left=_mirror(HOME_RIGHT), right=HOME_RIGHT, chest=0.0)
         for g in (self.robot.left_gripper, self.robot.right_gripper):
             g.command(False)

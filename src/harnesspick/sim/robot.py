@@ -920,6 +920,13 @@ class SimGripper:
             self.sim.model.geom_conaffinity[geoms] = conaffinity
             self._held_bits = None
 
+    def forget_grasp(self) -> None:
+        """Drop any grasp constraint at once, without stepping, and restore the held link's contacts: for a scene that
+        is being restored or reloaded, not for the policy (which uses :meth:`open`)."""
+        self._detach(now=True)
+        self.slipped = False
+        self.pivoted = False
+
     def _clear_of_hand(self, margin: float = 0.0005) -> bool:
         """True if no formerly held geom is within ``margin`` of the hand or its fingers."""
         geoms = self._held_bits[0] if self._held_bits is not None else ()
