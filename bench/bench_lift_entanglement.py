@@ -4,7 +4,8 @@ The paper's Lift-G (FGE grasp, lift, transport, put, no force feedback) succeede
 15 medium harnesses and 23.3 % with 25 kept in the bin (Table I). Its emptying failures delivered nothing (15 successes
 emptied the 15: docs/bin-calibration.md), so the target is a success rate near 54 % whose failures leave the target
 behind, with the entanglement felt as force in the lift. This runs the simulated cell's Lift-G on fresh bins (seed i
-for attempt i, the standard task) and counts, from the ground truth only:
+for attempt i: independent attempts, the ``fresh`` task; the paper's Standard task, whose bin is kept between attempts,
+is ``harnesspick pick --task standard``) and counts, from the ground truth only:
 
 * ``delivered_one``: exactly one harness newly in the goal bin (a success);
 * ``multi``: more than one harness carried (mode D), or another harness out of the main bin after the lift

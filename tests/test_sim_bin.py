@@ -235,7 +235,7 @@ def test_fill_config_is_validated():
 
 def test_reloading_pours_back_what_left_the_bin_and_keeps_the_rest_of_the_pile(cache):
     """The Standard task's reload: a harness carried to the goal bin (and one dropped beside the bin) is poured in
-    again, the others stay in their pile (moved only by the shake), every harness ends inside at rest, and the same
+    again, the others stay in their pile (moved only by the shuffle), every harness ends inside at rest, and the same
     seed gives the same reloaded bin."""
     from harnesspick.sim.bin_filling import SettledBin, harness_qpos, reload_bin
     from harnesspick.sim.cell import SimCell
@@ -265,8 +265,8 @@ def test_reloading_pours_back_what_left_the_bin_and_keeps_the_rest_of_the_pile(c
     assert body_speeds(m, d, np.concatenate(cell.truth.body_ids)).max() < 0.05
     moved = np.linalg.norm(cell.truth.coms()[:, :2] - coms0[:, :2], axis=1)
     assert sb.stats["poured_again"] == [1, 3]
-    # The kept harnesses are shaken, not re-poured: each stays within a few cm of where it lay (a re-pour puts a
-    # harness anywhere in the 30 x 56 cm bin).
+    # The kept harnesses are stirred and shaken, not re-poured: each stays within a few cm of where it lay (a re-pour
+    # puts a harness anywhere in the 30 x 56 cm bin).
     assert moved[[0, 2, 4]].max() < 0.08, moved
     cell.close()
 

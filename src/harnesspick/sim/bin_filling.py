@@ -53,6 +53,9 @@ class FillConfig(BaseModel):
     drop_speed: float = Field(0.5, ge=0.0, description="downward release speed (m/s)")
     pour_radius: float = Field(0.6, gt=0.0, le=1.0, description="release spots within this fraction of the bin")
     stir_duration: float = Field(0.0, ge=0.0, description="s of stirring by a hand after pouring (0: none)")
+    reload_stir_duration: float = Field(
+        3.0, ge=0.0, description="s of stirring when a bin in use is reloaded (reload_bin): the paper's Standard task"
+        " reloads the bin 'and randomly shuffle[s]' it by hand; a shake alone leaves the returned harness on top")
     stir_speed: float = Field(0.3, gt=0.0, description="hand speed while stirring (m/s)")
     stir_radius: float = Field(0.035, gt=0.0, description="radius of the stirring hand and forearm (m)")
     stir_height: float = Field(0.02, ge=0.0, description="lowest point of the hand above the floor while stirring (m)")
@@ -407,7 +410,7 @@ def fill_bin(
     cfg = cfg or FillConfig()
     key = hashlib.sha1(
         json.dumps([FILLING_VERSION, _harness_spec_hash(harness), n, seed, layout.main_bin.model_dump(),
-                    cfg.model_dump()], sort_keys=True).encode()
+                    cfg.model_dump(exclude={"reload_stir_duration"})], sort_keys=True).encode()
     ).hexdigest()[:16]
     cache = _cache_path(cache_dir) / f"bin_{harness.name}_{n}_{seed}_{key}.npz"
     if cache.exists():
@@ -439,12 +442,12 @@ def reload_bin(
 
     ``current`` holds the harness joint positions as an attempt left them. Every harness not lying wholly inside the
     main bin (delivered, thrown out, on the rim, still held) is poured in again on top of the pile by the filling
-    procedure, and the bin is then shuffled and settled by it as well (``cfg``: stirring if configured, the shake).
+    procedure, and the bin is then shuffled: stirred by hand for ``cfg.reload_stir_duration`` s, shaken and settled.
     The harnesses already inside keep their tangles. Deterministic in ``seed``; rejected scenes are re-poured from a
     derived seed, and :class:`BinFillError` names the reasons if none settles.
     """
     layout = layout or CellLayout()
-    cfg = cfg or FillConfig()
+    cfg = (cfg or FillConfig()).model_copy(update={"stir_duration": (cfg or FillConfig()).reload_stir_duration})
     reasons = []
     for attempt in range(cfg.max_retries + 1):
         sub = int(np.random.SeedSequence([seed, attempt, 7]).generate_state(1)[0])
