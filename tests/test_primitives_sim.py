@@ -170,10 +170,13 @@ def test_one_attempt_per_method_end_to_end(cache, tmp_path, method):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_the_closed_loop_delivers_a_lone_harness_to_the_goal_bin(cache, tmp_path, seed):
-    # Nothing to entangle with: the system must grasp it, carry it and release it inside the goal bin.
-    recs = run_attempts("Ours-G", 1, tmp_path / f"lone{seed}.jsonl", n_objects=1, seed=seed, cache_dir=cache)
+    # Nothing to entangle with: the system must grasp it, carry it and release it inside the goal bin. Emptying the
+    # bin, it then stops: no second attempt at an empty bin.
+    recs = run_attempts("Ours-G", 2, tmp_path / f"lone{seed}.jsonl", n_objects=1, seed=seed, cache_dir=cache,
+                        task="emptying")
     t = recs[0]["truth"]
     assert t["n_goal"] == 1 and t["locations_after"] == ["goal_bin"], (seed, recs[0]["message"], t["explanation"])
+    assert len(recs) == 1
 
 
 def test_runner_resumes_after_a_kill_without_losing_finished_attempts(cache, tmp_path):
