@@ -250,7 +250,7 @@ def test_the_standard_task_keeps_a_failed_bin_and_reloads_after_a_success(cache,
     np.testing.assert_allclose(starts[1], left[0], atol=0.003)
     assert all(r["bin_seed"] == 0 and r["task"] == "standard" for r in recs)
     if recs[1]["truth"]["success"]:
-        assert recs[1]["reload"]["poured_again"] == [recs[1]["truth"]["locations_after"].index("goal_bin")]
+        assert recs[1]["reload"]["poured_again"] == [0, 1]  # the default reload pours both anew
     # Resume: attempt 2 runs on the bin as attempt 1 (and its reload) left it.
     end_of_1 = bodies(current["cell"])
     recs = run_attempts("Lift-G", 3, out, n_objects=2, seed=0, cell_factory=factory)

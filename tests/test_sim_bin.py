@@ -234,9 +234,9 @@ def test_fill_config_is_validated():
 
 
 def test_reloading_pours_back_what_left_the_bin_and_keeps_the_rest_of_the_pile(cache):
-    """The Standard task's reload: a harness carried to the goal bin (and one dropped beside the bin) is poured in
-    again, the others stay in their pile (moved only by the shuffle), every harness ends inside at rest, and the same
-    seed gives the same reloaded bin."""
+    """The Standard task's reload, mode "return": a harness carried to the goal bin (and one dropped beside the bin) is
+    poured in again, the others stay in their pile (moved only by the shuffle), every harness ends inside at rest, and
+    the same seed gives the same reloaded bin. The default mode re-pours them all."""
     from harnesspick.sim.bin_filling import SettledBin, harness_qpos, reload_bin
     from harnesspick.sim.cell import SimCell
 
@@ -252,11 +252,17 @@ def test_reloading_pours_back_what_left_the_bin_and_keeps_the_rest_of_the_pile(c
     mujoco.mj_forward(m, d)
     assert cell.truth.location(1) == "goal_bin" and cell.truth.location(3) != "main_bin"
     current = SettledBin(cell.harness, cell.n, cell.bin.seed, cell.bin.rest_seed, harness_qpos(m, d))
-    a = reload_bin(current, seed=5)
-    b = reload_bin(current, seed=5)
+    ret = FillConfig(reload_mode="return")
+    a = reload_bin(current, seed=5, cfg=ret)
+    b = reload_bin(current, seed=5, cfg=ret)
     assert a.stats["poured_again"] == [1, 3]
     for k in a.qpos:
         np.testing.assert_array_equal(a.qpos[k], b.qpos[k])
+    # The default re-pours all five from the reload's seed: a valid bin, different from the kept pile.
+    repoured = reload_bin(current, seed=5)
+    assert repoured.stats["poured_again"] == [0, 1, 2, 3, 4]
+    assert any(not np.allclose(repoured.qpos[k], a.qpos[k], atol=0.01) for k in a.qpos if k.startswith("h0_"))
+    cell.cfg = cell.cfg.model_copy(update={"fill": ret})
     sb = cell.reload(5)
     assert cell.truth.locations() == ["main_bin"] * 5
     cell.robot.hold(0.5)

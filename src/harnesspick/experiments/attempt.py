@@ -16,9 +16,9 @@ attempt in progress; run again with the same file and it resumes after the last 
 tuned thresholds from that record. Tasks (paper Sec. IV-B):
 
 * ``standard``: one bin of N harnesses, kept full. After each success -- and after any attempt that left a harness
-  outside the main bin -- the bin is reloaded: what left it is poured in again and the bin is shuffled
-  (:meth:`SimCell.reload`), as the paper does ("after each successful picking, we reload the bin with the same number
-  of wire harnesses and randomly shuffle them"). After a failure that left every harness in the bin, the next attempt
+  outside the main bin -- the bin is reloaded and shuffled (:meth:`SimCell.reload`: by default the N harnesses are
+  poured anew), as the paper does ("after each successful picking, we reload the bin with the same number of wire
+  harnesses and randomly shuffle them"). After a failure that left every harness in the bin, the next attempt
   starts from the bin as the failure left it, tangles and all. A diverged attempt (whose state MuJoCo reset) goes on
   with a fresh bin of seed ``seed + i + 1``.
 * ``emptying``: all attempts on one bin, nothing put back, until the main bin is empty (or ``n`` attempts).

@@ -28,6 +28,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import mujoco
 import numpy as np
@@ -53,9 +54,14 @@ class FillConfig(BaseModel):
     drop_speed: float = Field(0.5, ge=0.0, description="downward release speed (m/s)")
     pour_radius: float = Field(0.6, gt=0.0, le=1.0, description="release spots within this fraction of the bin")
     stir_duration: float = Field(0.0, ge=0.0, description="s of stirring by a hand after pouring (0: none)")
+    reload_mode: Literal["repour", "return"] = Field(
+        "repour", description="how reload_bin reloads a bin in use after a success: 'repour' pours all N again from a"
+        " new seed (the paper shuffles 'to ensure that the robot encounters different entanglement patterns');"
+        " 'return' pours only what left the bin back on top of the kept pile, stirs and shakes (measured: the"
+        " returned harness stayed on top and was the next pick in 13 of 20 successes, docs/bin-calibration.md)")
     reload_stir_duration: float = Field(
-        3.0, ge=0.0, description="s of stirring when a bin in use is reloaded (reload_bin): the paper's Standard task"
-        " reloads the bin 'and randomly shuffle[s]' it by hand; a shake alone leaves the returned harness on top")
+        3.0, ge=0.0, description="s of stirring when reload_mode 'return' reloads a bin in use: the paper's Standard"
+        " task reloads the bin 'and randomly shuffle[s]' it by hand; a shake alone leaves the returned harness on top")
     stir_speed: float = Field(0.3, gt=0.0, description="hand speed while stirring (m/s)")
     stir_radius: float = Field(0.035, gt=0.0, description="radius of the stirring hand and forearm (m)")
     stir_height: float = Field(0.02, ge=0.0, description="lowest point of the hand above the floor while stirring (m)")
@@ -410,7 +416,7 @@ def fill_bin(
     cfg = cfg or FillConfig()
     key = hashlib.sha1(
         json.dumps([FILLING_VERSION, _harness_spec_hash(harness), n, seed, layout.main_bin.model_dump(),
-                    cfg.model_dump(exclude={"reload_stir_duration"})], sort_keys=True).encode()
+                    cfg.model_dump(exclude={"reload_stir_duration", "reload_mode"})], sort_keys=True).encode()
     ).hexdigest()[:16]
     cache = _cache_path(cache_dir) / f"bin_{harness.name}_{n}_{seed}_{key}.npz"
     if cache.exists():
@@ -438,26 +444,38 @@ def fill_bin(
 def reload_bin(
     current: SettledBin, seed: int, layout: CellLayout | None = None, cfg: FillConfig | None = None
 ) -> SettledBin:
-    """Reload a bin in use, as the paper's Standard task does after each success.
+    """Reload a bin in use, as the paper's Standard task does after each success ("we reload the bin with the same
+    number of wire harnesses and randomly shuffle them").
 
-    ``current`` holds the harness joint positions as an attempt left them. Every harness not lying wholly inside the
-    main bin (delivered, thrown out, on the rim, still held) is poured in again on top of the pile by the filling
-    procedure, and the bin is then shuffled: stirred by hand for ``cfg.reload_stir_duration`` s, shaken and settled.
-    The harnesses already inside keep their tangles. Deterministic in ``seed``; rejected scenes are re-poured from a
-    derived seed, and :class:`BinFillError` names the reasons if none settles.
+    ``current`` holds the harness joint positions as an attempt left them. ``cfg.reload_mode``:
+
+    * ``repour`` (default): the same N harnesses are poured, shaken and settled anew by the filling procedure, from
+      ``seed``: a thorough shuffle, new tangles;
+    * ``return``: every harness not lying wholly inside the main bin (delivered, thrown out, on the rim, still held) is
+      poured in again on top of the pile, which is then stirred by hand for ``cfg.reload_stir_duration`` s, shaken and
+      settled; the harnesses already inside keep their tangles.
+
+    Deterministic in ``seed``; rejected scenes are re-poured from a derived seed, and :class:`BinFillError` names the
+    reasons if none settles.
     """
     layout = layout or CellLayout()
-    cfg = (cfg or FillConfig()).model_copy(update={"stir_duration": (cfg or FillConfig()).reload_stir_duration})
+    cfg = cfg or FillConfig()
+    keep = None
+    if cfg.reload_mode == "return":
+        cfg = cfg.model_copy(update={"stir_duration": cfg.reload_stir_duration})
+        keep = current.qpos
     reasons = []
     for attempt in range(cfg.max_retries + 1):
         sub = int(np.random.SeedSequence([seed, attempt, 7]).generate_state(1)[0])
         try:
-            sb = _pour_once(layout, current.harness, current.n, sub, current.rest_seed, cfg, keep=current.qpos)
+            sb = _pour_once(layout, current.harness, current.n, sub, current.rest_seed, cfg, keep=keep)
         except (_Rejected, SimulationDiverged) as e:
             reasons.append(f"attempt {attempt}: {e}")
             log.info("reloaded scene rejected (%s); re-pouring", e)
             continue
         sb.seed = current.seed
+        sb.stats.setdefault("poured_again", list(range(current.n)))
+        sb.stats["reload_mode"] = cfg.reload_mode
         sb.stats["reload_seed"] = seed
         sb.stats["attempts"] = attempt + 1
         sb.stats["rejections"] = reasons

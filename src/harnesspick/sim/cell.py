@@ -144,11 +144,12 @@ class SimCell:
         self._new_wrist_sensor()
 
     def reload(self, seed: int) -> SettledBin:
-        """Reload the bin as the paper's Standard task does after a success: every harness not wholly inside the main
-        bin (delivered, thrown out, still held) is poured in again and the bin is shuffled and settled
-        (:func:`~harnesspick.sim.bin_filling.reload_bin`, deterministic in ``seed``). The robot is set back home with
-        open hands; the reloaded bin becomes the one :meth:`reset` restores. Takes seconds: the pour, shake and settle
-        run in the robot-free filling model."""
+        """Reload the bin as the paper's Standard task does after a success
+        (:func:`~harnesspick.sim.bin_filling.reload_bin`, deterministic in ``seed``). By default the same harnesses are
+        poured, shaken and settled anew; with ``cfg.fill.reload_mode = "return"`` only those not wholly inside the main
+        bin are poured back onto the kept pile, which is stirred and shaken. The robot is set back home with open
+        hands; the reloaded bin becomes the one :meth:`reset` restores. Takes seconds: the pour runs in the robot-free
+        filling model."""
         for g in (self.robot.left_gripper, self.robot.right_gripper):
             g.forget_grasp()
         current = SettledBin(self.harness, self.n, self.bin.seed, self.bin.rest_seed,
