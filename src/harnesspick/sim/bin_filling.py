@@ -58,7 +58,7 @@ class FillConfig(BaseModel):
         "repour", description="how reload_bin reloads a bin in use after a success: 'repour' pours all N again from a"
         " new seed (the paper shuffles 'to ensure that the robot encounters different entanglement patterns');"
         " 'return' pours only what left the bin back on top of the kept pile, stirs and shakes (measured: the"
-        " returned harness stayed on top and was the next pick in 13 of 20 successes, docs/bin-calibration.md)")
+        " returned harness stayed on top and was the next pick in 15 of 23 successes, docs/bin-calibration.md)")
     reload_stir_duration: float = Field(
         3.0, ge=0.0, description="s of stirring when reload_mode 'return' reloads a bin in use: the paper's Standard"
         " task reloads the bin 'and randomly shuffle[s]' it by hand; a shake alone leaves the returned harness on top")
