@@ -51,3 +51,10 @@ def test_bin_command_reports_the_bin(tmp_path, monkeypatch):
     res = runner.invoke(app, ["bin", "--n", "3", "--seed", "0", "--depth-png", str(tmp_path / "d.png")])
     assert res.exit_code == 0, res.output
     assert '"harness_mass_kg"' in res.output and (tmp_path / "d.png").exists()
+
+
+def test_pick_refuses_an_unknown_task_or_reload_naming_it(tmp_path):
+    for args, word in ((["--task", "sorting"], "task"), (["--reload", "dump"], "reload")):
+        res = runner.invoke(app, ["pick", "-N", "1", "--out", str(tmp_path / "p"), *args])
+        assert res.exit_code != 0 and word in res.output and args[1] in res.output, res.output
+        assert not (tmp_path / "p" / "attempts.jsonl").exists()

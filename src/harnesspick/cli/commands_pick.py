@@ -16,6 +16,7 @@ console = Console()
 
 def run_and_report(
     method: str, attempts: int, *, harness: str, n: int, seed: int, task: str, cfg, out: Path, video: bool = False,
+    cell_cfg=None,
 ) -> dict:
     """Run (or resume) attempts with a progress bar, print a line per attempt, a table and a summary; return it."""
     from harnesspick.experiments.attempt import run_attempts, summarize
@@ -41,7 +42,8 @@ def run_and_report(
             progress.advance(bar)
 
         records = run_attempts(method, attempts, jsonl, harness=harness, n_objects=n, seed=seed, task=task,  # type: ignore[arg-type]
-                               cfg=cfg, on_record=on_record, plot_dir=out, video_dir=out if video else None)
+                               cfg=cfg, on_record=on_record, plot_dir=out, video_dir=out if video else None,
+                               cell_cfg=cell_cfg)
     console.print(table)
     s = summarize(records)
     console.print(f"success {s['successes']}/{s['attempts']}; failure modes {s['failure_modes'] or 'none'}; "
@@ -61,6 +63,9 @@ def pick_command(
     task: str = typer.Option(
         "standard", help="standard (one bin, reloaded and shuffled after each success, as the paper), emptying (one"
         " bin, nothing put back) or fresh (a new bin per attempt)"),
+    reload: str = typer.Option(
+        "repour", help="standard task's reload after a success: repour (all N poured anew) or return (only what left"
+        " the bin, poured back onto the kept pile, stirred and shaken)"),
     config: Path | None = typer.Option(None, help="policy config YAML (may start with 'preset: original')"),
     preset: str = typer.Option("paper", help="paper or original (ignored with --config)"),
     out: Path = typer.Option(Path("runs/pick"), help="output folder: attempts.jsonl and force plots"),
@@ -75,5 +80,12 @@ def pick_command(
         raise typer.BadParameter(f"unknown method {method!r}; available: {', '.join(available_methods())}")
     if task not in TASKS:
         raise typer.BadParameter(f"task must be one of {', '.join(TASKS)}, got {task!r}")
+    if reload not in ("repour", "return"):
+        raise typer.BadParameter(f"reload must be 'repour' or 'return', got {reload!r}")
+    from harnesspick.sim.bin_filling import FillConfig
+    from harnesspick.sim.cell import CellConfig
+
     cfg = PolicyConfig.from_yaml(config) if config else PolicyConfig.preset(preset)  # type: ignore[arg-type]
-    run_and_report(method, attempts, harness=harness, n=n, seed=seed, task=task, cfg=cfg, out=out, video=video)
+    cell_cfg = CellConfig(fill=FillConfig(reload_mode=reload))  # type: ignore[arg-type]
+    run_and_report(method, attempts, harness=harness, n=n, seed=seed, task=task, cfg=cfg, out=out, video=video,
+                   cell_cfg=cell_cfg)

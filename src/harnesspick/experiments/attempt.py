@@ -171,19 +171,20 @@ def run_attempts(
     method_name: str, n: int, out: str | Path, *, harness: str = "medium", n_objects: int = 5, seed: int = 0,
     task: Task = "standard", cfg: PolicyConfig | None = None, cache_dir: str | Path | None = None,
     on_record: Callable[[dict, AttemptResult | None], None] | None = None, plot_dir: str | Path | None = None,
-    cell_factory: Callable[..., Any] | None = None, video_dir: str | Path | None = None,
+    cell_factory: Callable[..., Any] | None = None, video_dir: str | Path | None = None, cell_cfg: Any = None,
 ) -> list[dict]:
     """Run attempts 0..n-1 of a registered method, appending records to the JSONL ``out``; resume if it exists.
 
     ``on_record(record, result)`` is called per attempt (``result`` None for ones read back on resume); with
     ``plot_dir`` a force plot ``attempt_XXX.png`` is written per attempt, with ``video_dir`` a video
-    ``attempt_XXX.mp4`` (skipped, with a warning, where no offscreen OpenGL is available).
+    ``attempt_XXX.mp4`` (skipped, with a warning, where no offscreen OpenGL is available). ``cell_cfg`` (a
+    ``CellConfig``) configures the simulated cell, e.g. the standard task's reload (``fill.reload_mode``).
     """
     from harnesspick.sim.cell import SimCell
 
     if task not in TASKS:
         raise ValueError(f"task must be one of {TASKS}, got {task!r}")
-    make_cell = cell_factory or (lambda h, k, s: SimCell.create(h, n=k, seed=s, cache_dir=cache_dir))
+    make_cell = cell_factory or (lambda h, k, s: SimCell.create(h, n=k, seed=s, cfg=cell_cfg, cache_dir=cache_dir))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     done = [r for r in read_records(out) if r.get("method") == method_name]
