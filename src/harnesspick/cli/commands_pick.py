@@ -80,10 +80,14 @@ def pick_command(
         raise typer.BadParameter(f"unknown method {method!r}; available: {', '.join(available_methods())}")
     if task not in TASKS:
         raise typer.BadParameter(f"task must be one of {', '.join(TASKS)}, got {task!r}")
-    if reload not in ("repour", "return"):
-        raise typer.BadParameter(f"reload must be 'repour' or 'return', got {reload!r}")
+    from typing import get_args
+
     from harnesspick.sim.bin_filling import FillConfig
     from harnesspick.sim.cell import CellConfig
+
+    reloads = get_args(FillConfig.model_fields["reload_mode"].annotation)
+    if reload not in reloads:
+        raise typer.BadParameter(f"reload must be one of {', '.join(reloads)}, got {reload!r}")
 
     cfg = PolicyConfig.from_yaml(config) if config else PolicyConfig.preset(preset)  # type: ignore[arg-type]
     cell_cfg = CellConfig(fill=FillConfig(reload_mode=reload))  # type: ignore[arg-type]

@@ -35,7 +35,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 
@@ -46,7 +46,7 @@ from harnesspick.primitives.pick import PrimitiveLog
 from harnesspick.sim.engine import SimulationDiverged
 
 Task = Literal["standard", "emptying", "fresh"]
-TASKS = ("standard", "emptying", "fresh")
+TASKS: tuple[str, ...] = get_args(Task)
 RECORD_VERSION = 1
 
 

@@ -99,6 +99,12 @@ class SettledBin:
         mujoco.mj_forward(model, data)
 
 
+def _qpos_slice(model: mujoco.MjModel, j: int) -> slice:
+    """Where joint ``j``'s positions lie in qpos (7 values for a free joint, 1 for a hinge or slide)."""
+    adr = int(model.jnt_qposadr[j])
+    return slice(adr, adr + (7 if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE else 1))
+
+
 def add_harnesses(
     parent: mujoco.MjsBody, harness: HarnessSpec, n: int, rest_seed: int, parked: bool
 ) -> None:
@@ -300,9 +306,7 @@ def harness_qpos(model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, np.nda
     for j in range(model.njnt):
         name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
         if name and name.startswith("h") and name[1:2].isdigit():
-            adr = model.jnt_qposadr[j]
-            size = 7 if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE else 1
-            qpos[name] = data.qpos[adr : adr + size].copy()
+            qpos[name] = data.qpos[_qpos_slice(model, j)].copy()
     return qpos
 
 
@@ -326,9 +330,7 @@ def _pour_once(layout, harness, n, seed, rest_seed, cfg, keep: dict[str, np.ndar
         for i in to_pour:  # back to its parking spot, to be poured in again
             for b in harness_body_ids(model, i):
                 for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b]):
-                    adr = model.jnt_qposadr[j]
-                    size = 7 if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE else 1
-                    data.qpos[adr : adr + size] = parked[adr : adr + size]
+                    data.qpos[_qpos_slice(model, j)] = parked[_qpos_slice(model, j)]
         released = [i for i in range(n) if i not in to_pour]
         for i in released:
             model.body_gravcomp[harness_body_ids(model, i)] = 0.0

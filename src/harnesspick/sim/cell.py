@@ -150,14 +150,12 @@ class SimCell:
         bin are poured back onto the kept pile, which is stirred and shaken. The robot is set back home with open
         hands; the reloaded bin becomes the one :meth:`reset` restores. Takes seconds: the pour runs in the robot-free
         filling model."""
-        for g in (self.robot.left_gripper, self.robot.right_gripper):
-            g.forget_grasp()
         current = SettledBin(self.harness, self.n, self.bin.seed, self.bin.rest_seed,
                              harness_qpos(self.sim.model, self.sim.data))
         sb = reload_bin(current, seed, self.cfg.layout, self.cfg.fill)
         self.bin = sb
         self.sim.data.qvel[:] = 0.0
-        self._home()
+        self._home()  # also lets go of any grasp
         sb.apply(self.sim.model, self.sim.data)
         self.sim.remove_hooks_of(self.ft)
         self._new_wrist_sensor()
