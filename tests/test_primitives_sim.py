@@ -113,9 +113,11 @@ def test_lift_reaches_the_lift_pose_when_the_via_height_is_out_of_reach_straight
 
 # One seeded case per preset, grasped one link from an end. The regrasp is a blind, force-guided search and does not
 # succeed every time: bench/bench_regrasp.py measures the rate over seeds and starting links (docs/closed-loop.md;
-# the medium case was seed 0 link 2 until the coiled preset, where that case is one of the failures); these cases pin
-# down that the mechanism works end to end on each harness.
-@pytest.mark.parametrize(("harness", "seed", "link"), [("medium", 0, 1), ("long", 1, 1)])
+# the medium case was seed 0 link 2 until the coiled preset, where that case is one of the failures; the long case was
+# seed 1 link 1 until the long preset got its fir-tree clips, which moved that lone harness out of the grasp's reach,
+# and is now the benchmark's first case that moves toward the middle, seed 0 link 1); these cases pin down that the
+# mechanism works end to end on each harness.
+@pytest.mark.parametrize(("harness", "seed", "link"), [("medium", 0, 1), ("long", 0, 1)])
 def test_regrasp_moves_the_grasp_toward_the_middle_of_the_harness(cache, harness, seed, link):
     cell = SimCell.create(harness, n=1, seed=seed, cache_dir=cache)
     trunk = _trunk(cell)

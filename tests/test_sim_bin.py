@@ -18,7 +18,7 @@ def cache(tmp_path_factory):
 
 
 @pytest.mark.parametrize("root", ["end", "middle"])
-@pytest.mark.parametrize("name,length,mass", [("medium", 0.74, 0.100), ("long", 1.20, 0.143)])
+@pytest.mark.parametrize("name,length,mass", [("medium", 0.74, 0.100), ("long", 1.20, 0.152)])
 def test_presets_have_nominal_length_and_mass(name, length, mass, root):
     spec = get_harness_spec(name).model_copy(update={"tree_root": root})
     ms = mujoco.MjSpec()

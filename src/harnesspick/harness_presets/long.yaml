@@ -1,5 +1,7 @@
-# The paper's 120 cm harness (Fig. 5b): longer trunk, two branches, three clips.
-# Values and their sources: docs/harness-model.md. Nominal mass 0.143 kg.
+# The paper's 120 cm harness (Fig. 5b): longer trunk, two branches, six fir-tree clips, a clip every 15-24 cm as on
+# the real harnesses in shared/data/real/depth/harness_bin_*.png (the medium preset's clips, at its spacing).
+# Values and their sources: docs/harness-model.md; the clips are part of the bin calibration
+# (docs/bin-calibration.md, sixth round). Nominal mass 0.152 kg.
 name: long
 length: 1.20
 segment_length: 0.05
@@ -18,6 +20,9 @@ branches:
     cable: {diameter: 0.006, linear_density: 0.040, bending_stiffness: 0.0008, friction: 0.5}
     connector: {size: [0.020, 0.012, 0.010], mass: 0.005}
 clips:
-  - {at: 0.20, size: [0.012, 0.016, 0.006], mass: 0.003}
-  - {at: 0.50, size: [0.012, 0.016, 0.006], mass: 0.003}
-  - {at: 0.85, size: [0.012, 0.016, 0.006], mass: 0.003}
+  - {at: 0.10, size: [0.004, 0.016, 0.006], head: 0.02, mass: 0.003}
+  - {at: 0.25, size: [0.004, 0.016, 0.006], head: 0.02, mass: 0.003}
+  - {at: 0.40, size: [0.004, 0.016, 0.006], head: 0.02, mass: 0.003}
+  - {at: 0.55, size: [0.004, 0.016, 0.006], head: 0.02, mass: 0.003}
+  - {at: 0.75, size: [0.004, 0.016, 0.006], head: 0.02, mass: 0.003}
+  - {at: 0.90, size: [0.004, 0.016, 0.006], head: 0.02, mass: 0.003}
