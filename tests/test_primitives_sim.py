@@ -352,8 +352,9 @@ def test_a_rerun_with_other_settings_is_refused_naming_them_and_nothing_is_lost(
 
 
 def test_a_grasp_whose_straight_approach_leaves_the_reach_is_approached_in_joint_space(cache):
-    """From the home pose the straight line to above this grasp (FGE's first candidate in the 8-long bin of seed 0)
-    has a waypoint the arm cannot reach, although the pose above the grasp is reachable. The grasp then plans the
+    """From the home pose the straight line to above this grasp (FGE's first candidate in the 8-long bin of seed 0
+    before the long preset got its fir-tree clips; only the pose is used here, in a one-harness medium cell) has a
+    waypoint the arm cannot reach, although the pose above the grasp is reachable. The grasp then plans the
     approach in joint space, as the original cell's planner did, instead of giving the candidate up."""
     cell = SimCell.create("medium", n=1, seed=0, cache_dir=cache)
     arm = cell.robot.right
