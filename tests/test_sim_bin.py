@@ -104,6 +104,37 @@ def test_coiled_rest_shape_is_a_ring_of_the_given_diameter(diameter, root):
     assert np.sqrt(c0 + cx**2 + cy**2) == pytest.approx(seg / (2 * np.tan(seg / (2 * r))), rel=0.002)
 
 
+@pytest.mark.parametrize("gj", [0.0, 1.4e-3])
+def test_a_cable_twists_by_torque_times_length_over_gj_only_when_torsion_is_modelled(gj):
+    """Opposite torques T about the axis at a straight cable's two ends twist it by T L / GJ (Saint-Venant torsion,
+    L the jointed length); without torsion modelled (GJ = 0, two bending hinges per link) it does not twist."""
+    base = get_harness_spec("medium")
+    spec = base.model_copy(update={
+        "rest_curvature": 0.0, "coil_diameter": 0.0, "branches": [], "clips": [],
+        "cable": base.cable.model_copy(update={"torsional_stiffness": gj}),
+    })
+    ms = mujoco.MjSpec()
+    ms.option.gravity = (0.0, 0.0, 0.0)
+    add_harness(ms.worldbody, spec, 0, np.random.default_rng(0), np.zeros(3), np.array([1.0, 0, 0, 0]))
+    m = ms.compile()
+    d = mujoco.MjData(m)
+    n = spec.trunk_links()
+    first, last = m.body("h0_t0").id, m.body(f"h0_t{n - 1}").id
+    assert sum(m.joint(j).name.endswith("_x") for j in range(m.njnt)) == (n - 1 if gj else 0)
+    torque = 2e-3  # N m, about x, the straight cable's axis
+    d.xfrc_applied[last, 3], d.xfrc_applied[first, 3] = torque, -torque
+    for _ in range(int(3.0 / m.opt.timestep)):
+        mujoco.mj_step(m, d)
+    r_first, r_last = d.xmat[first].reshape(3, 3), d.xmat[last].reshape(3, 3)
+    rel = r_first.T @ r_last
+    twist = np.arctan2(rel[2, 1], rel[1, 1])
+    seg = spec.length / n
+    if gj:
+        assert twist == pytest.approx(torque * (n - 1) * seg / gj, rel=0.03)
+    else:
+        assert abs(twist) < 1e-3
+
+
 @pytest.mark.parametrize(
     "text,field",
     [

@@ -2,9 +2,10 @@
 
 A harness is a trunk cable with rigid connectors at both ends, optional branches (sub-cables leaving the
 trunk, each ending in a connector) and clips (rigid tabs fixed on the cable that hook other cables).
-Cables are chains of capsules with two hinge joints per link (bend only; twist is not modelled, which the
-physics study in ``shared/design/physics-study.md`` found 2x cheaper than ball joints at the same segment
-length). Joint stiffness k = EI / segment length reproduces the bending stiffness EI of the cable.
+Cables are chains of capsules with two hinge joints per link (bend only, which the physics study in
+``shared/design/physics-study.md`` found 2x cheaper than ball joints at the same segment length); a cable with a
+``torsional_stiffness`` GJ > 0 gets a third hinge per link about its own axis, so it twists. Joint stiffness
+k = EI / segment length (GJ / segment length for twist) reproduces the cable's stiffness.
 
 Each harness instance has a random *rest shape*: real harnesses come out of packaging with a permanent set
 (kinks, arcs, coils), which is a large part of why they interlock in a bin. The rest shape is a smooth
@@ -40,6 +41,11 @@ class CableSpec(BaseModel):
     linear_density: float = Field(0.065, gt=0.0, lt=2.0, description="mass per length (kg/m)")
     bending_stiffness: float = Field(2e-3, gt=0.0, lt=1.0, description="EI (N m^2)")
     friction: float = Field(0.5, gt=0.0, le=2.0, description="Coulomb friction coefficient (PVC on PVC)")
+    torsional_stiffness: float = Field(
+        0.0, ge=0.0, lt=1.0,
+        description="GJ (N m^2); 0: twist is not modelled (two bending hinges per link), > 0: a third hinge per link"
+        " about the cable's axis with stiffness GJ / link length",
+    )
 
 
 class ConnectorSpec(BaseModel):
@@ -239,6 +245,17 @@ class _ChainBuilder:
                         axis=ax,
                         limited=0,
                         **jp,
+                    )
+                if cable.torsional_stiffness > 0:  # twist about the link's own axis
+                    kt = cable.torsional_stiffness / seg
+                    body.add_joint(
+                        name=f"{self.prefix}{tag}{i}_x",
+                        type=mujoco.mjtJoint.mjJNT_HINGE,
+                        axis=(1, 0, 0),
+                        limited=0,
+                        stiffness=kt,
+                        damping=0.005 * kt,
+                        armature=jp["armature"],
                     )
             body.add_geom(
                 name=f"{self.prefix}{tag}{i}_g",
