@@ -34,6 +34,9 @@ _TIMERS = {"step": "mjTIMER_STEP", "collision": "mjTIMER_POS_COLLISION", "constr
            "solver": "mjTIMER_CONSTRAINT"}
 
 
+
+TARGET_RTF = {"medium": 1.0, "long": 2.0}  # issue 2: real-time factor targets while manipulating
+
 def _timers(data) -> dict:
     """MuJoCo's cumulative (duration s, count) per timer of interest."""
     return {k: (data.timer[getattr(mujoco.mjtTimer, t)].duration, data.timer[getattr(mujoco.mjtTimer, t)].number)
@@ -118,9 +121,10 @@ def main() -> None:
             b = r["ms_per_step"]
             print(f"  per physics step: {b['step']:.2f} ms = collision {b['collision']:.2f} + constraint rows "
                   f"{b['constraint_make']:.2f} + solver {b['solver']:.2f} + other {b['other']:.2f} "
-                  f"(ncon {r['ncon']}, nefc {r['nefc']} at the end); real time needs {args.timestep * 1e3:.1f} ms")
+                  f"(ncon {r['ncon']}, nefc {r['nefc']} at the end); the target RTF {TARGET_RTF[name]:g} needs "
+                  f"{args.timestep * 1e3 / TARGET_RTF[name]:.1f} ms")
             out[f"rtf_manip_{name}{n}"] = round(r["rtf"], 3)
-    targets = {"rtf_manip_medium40": 1.0, "rtf_manip_long8": 2.0}
+    targets = {"rtf_manip_medium40": TARGET_RTF["medium"], "rtf_manip_long8": TARGET_RTF["long"]}
     for k, v in targets.items():
         if k in out:
             print(f"{k}: {out[k]:.2f} (target >= {v}, ratio {out[k] / v:.2f})")
