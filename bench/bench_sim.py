@@ -32,10 +32,8 @@ from harnesspick.sim.harness import get_harness_spec  # noqa: E402
 
 _TIMERS = {"step": "mjTIMER_STEP", "collision": "mjTIMER_POS_COLLISION", "constraint_make": "mjTIMER_POS_MAKE",
            "solver": "mjTIMER_CONSTRAINT"}
-
-
-
 TARGET_RTF = {"medium": 1.0, "long": 2.0}  # issue 2: real-time factor targets while manipulating
+
 
 def _timers(data) -> dict:
     """MuJoCo's cumulative (duration s, count) per timer of interest."""

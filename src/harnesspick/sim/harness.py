@@ -189,8 +189,9 @@ class _ChainBuilder:
         self.spec = spec
         self.n_links = 0
 
-    def _link_params(self, cable: CableSpec, seg: float) -> dict:
-        k = cable.bending_stiffness / seg
+    @staticmethod
+    def _joint_params(k: float) -> dict:
+        """A cable hinge of stiffness ``k`` (N m / rad)."""
         return {
             "stiffness": k,
             # Damping 5 ms x stiffness and armature 2e-6 kg m^2: stable at dt 2-4 ms (physics study, sec. 6).
@@ -220,7 +221,10 @@ class _ChainBuilder:
         seg = length / n
         r = cable.diameter / 2
         mass = cable.linear_density * seg
-        jp = self._link_params(cable, seg)
+        bend = self._joint_params(cable.bending_stiffness / seg)
+        hinges = [((0, 1, 0), "y", bend), ((0, 0, 1), "z", bend)]
+        if cable.torsional_stiffness > 0:  # twist about the link's own axis
+            hinges.append(((1, 0, 0), "x", self._joint_params(cable.torsional_stiffness / seg)))
         corr = max(1.5, 0.12 / seg)  # curvature correlation length about 12 cm
         kappa_y = _smooth_profile(self.rng, n, self.spec.rest_curvature, corr)
         kappa_z = _smooth_profile(self.rng, n, self.spec.rest_curvature, corr)
@@ -238,24 +242,13 @@ class _ChainBuilder:
                 p, q = np.array([seg, 0.0, 0.0]), rest_bend(i)
             body = body.add_body(name=f"{self.prefix}{tag}{i}", pos=p, quat=q)
             if i > 0 or first_jointed:
-                for ax, an in (((0, 1, 0), "y"), ((0, 0, 1), "z")):
+                for ax, an, params in hinges:
                     body.add_joint(
                         name=f"{self.prefix}{tag}{i}_{an}",
                         type=mujoco.mjtJoint.mjJNT_HINGE,
                         axis=ax,
                         limited=0,
-                        **jp,
-                    )
-                if cable.torsional_stiffness > 0:  # twist about the link's own axis
-                    kt = cable.torsional_stiffness / seg
-                    body.add_joint(
-                        name=f"{self.prefix}{tag}{i}_x",
-                        type=mujoco.mjtJoint.mjJNT_HINGE,
-                        axis=(1, 0, 0),
-                        limited=0,
-                        stiffness=kt,
-                        damping=0.005 * kt,
-                        armature=jp["armature"],
+                        **params,
                     )
             body.add_geom(
                 name=f"{self.prefix}{tag}{i}_g",
