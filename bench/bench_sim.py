@@ -104,7 +104,7 @@ def main() -> None:
         cache = os.environ.get("HARNESSPICK_CACHE", tmp) if args.skip_settle else tmp
         if not args.skip_settle:
             t = time.perf_counter()
-            sb = fill_bin(spec("medium"), n_med, seed=0, cache_dir=cache)
+            sb = fill_bin(spec("medium"), n_med, seed=0, cache_dir=cache, pour=True)  # timed: never the shipped bin
             settle = time.perf_counter() - t
             print(f"fill+settle {n_med} medium: {settle:.1f} s wall ({sb.stats['sim_time_s']:.1f} s simulated, "
                   f"{sb.stats['attempts']} pour(s), pile top {sb.stats['pile_top_above_floor_m'] * 100:.0f} cm)")

@@ -16,7 +16,9 @@ from harnesspick.primitives.pick import grasp, lift
 from harnesspick.primitives.regrasp import regrasp, tool_frame
 from harnesspick.primitives.swing import WRIST, swing
 from harnesspick.primitives.transport import lift_monitored
+from harnesspick.sim.bin_filling import shipped_seeds
 from harnesspick.sim.cell import SimCell
+from harnesspick.sim.harness import get_harness_spec
 from harnesspick.sim.oracle import grasp_pose_on_link, safe_height
 
 
@@ -200,13 +202,14 @@ def test_runner_resumes_after_a_kill_without_losing_finished_attempts(cache, tmp
 
 def test_the_standard_task_keeps_a_failed_bin_and_reloads_after_a_success(cache, tmp_path, monkeypatch):
     """The paper's Standard task: after a failure that left every harness in the bin the next attempt starts from that
-    bin as it was left; after a success the delivered harness is poured back in and the bin shuffled, so every
-    attempt starts with all N in the main bin; a resumed run continues on the same bin."""
+    bin as it was left; after a success the bin is refilled with a fresh bin of the same count from the shipped pool
+    (the same on every machine), so every attempt starts with all N in the main bin; a resumed run continues on the
+    same bin. Both attempts are scripted (a nudge, a delivery), so the test does not hang on one pick's outcome."""
     from harnesspick.policy.closed_loop import AttemptResult
     from harnesspick.policy.methods import PickingMethod
 
     real_attempt = PickingMethod.attempt
-    script = iter(["nudge", "real", "real"])
+    script = iter(["nudge", "deliver", "real"])
     starts: list[np.ndarray] = []  # every harness body's position at the start of each attempt
     left: list[np.ndarray] = []  # ... and at the end of the scripted failure
 
@@ -216,12 +219,21 @@ def test_the_standard_task_keeps_a_failed_bin_and_reloads_after_a_success(cache,
     def scripted(self, devices, camera, tracker):
         cell = current["cell"]
         starts.append(bodies(cell))
-        if next(script) == "real":
+        step = next(script)
+        if step == "real":
             return real_attempt(self, devices, camera, tracker)
-        # A failed attempt that disturbed the bin: harness 0 turned by 0.15 rad about the vertical through its centre
-        # of mass, raised 2 cm clear of the pile and dropped back; nothing picked.
         m, d = cell.sim.model, cell.sim.data
         adr = m.jnt_qposadr[m.body_jntadr[m.body("h0_root").id]]
+        if step == "deliver":  # a success: harness 0 carried into the goal bin and let go there
+            goal = cell.cfg.layout.to_world(cell.cfg.layout.goal_bin.center)
+            d.qpos[adr : adr + 3] += goal + [0, 0, 0.05] - cell.truth.com(0)
+            mujoco.mj_forward(m, d)
+            cell.robot.hold(1.0)
+            res = AttemptResult(outcome="delivered", message="scripted delivery")
+            res.thresholds_before = res.thresholds_after = self.tuner.snapshot()
+            return res
+        # A failed attempt that disturbed the bin: harness 0 turned by 0.15 rad about the vertical through its centre
+        # of mass, raised 2 cm clear of the pile and dropped back; nothing picked.
         c = cell.truth.com(0)
         a = 0.15
         rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
@@ -251,13 +263,18 @@ def test_the_standard_task_keeps_a_failed_bin_and_reloads_after_a_success(cache,
     assert np.abs(starts[1] - starts[0]).max() > 0.01
     np.testing.assert_allclose(starts[1], left[0], atol=0.003)
     assert all(r["bin_seed"] == 0 and r["task"] == "standard" for r in recs)
-    if recs[1]["truth"]["success"]:
-        assert recs[1]["reload"]["poured_again"] == [0, 1]  # the default reload pours both anew
-    # Resume: attempt 2 runs on the bin as attempt 1 (and its reload) left it.
+    assert recs[1]["truth"]["success"], recs[1]["truth"]
+    pool = shipped_seeds(get_harness_spec("medium"), 2)
+    assert len(pool) >= 2, "the package ships bins of 2 medium harnesses"
+    refill = recs[1]["reload"]
+    assert refill["refill_bin_seed"] == pool[(0 + 1 + 1) % len(pool)] and refill["source"] == "shipped", refill
+    assert current["cell"].bin.seed == refill["refill_bin_seed"]
+    # Resume: attempt 2 runs on the bin as attempt 1's refill left it.
     end_of_1 = bodies(current["cell"])
     recs = run_attempts("Lift-G", 3, out, n_objects=2, seed=0, cell_factory=factory)
     np.testing.assert_allclose(starts[2], end_of_1, atol=1e-6)
     assert recs[2]["truth"]["locations_before"] == ["main_bin", "main_bin"]
+    assert recs[2]["bin_seed"] == refill["refill_bin_seed"]
 
 
 def test_contact_guard_trips_on_a_change_of_the_wrist_force_not_on_its_offset():

@@ -165,12 +165,14 @@ def test_user_harness_file_builds(tmp_path):
 
 
 def test_same_seed_same_bin_and_cache(cache):
+    """On one machine a seed's pour is reproducible (poured twice independently, bit for bit) and cached; seeds 11
+    and 12 of 4 medium are not shipped, so they are poured here."""
     h = get_harness_spec("medium")
     a = fill_bin(h, 4, seed=11, cache_dir=cache / "a")
     b = fill_bin(h, 4, seed=11, cache_dir=cache / "b")  # poured again, independently
     c = fill_bin(h, 4, seed=11, cache_dir=cache / "a")  # from the cache
     d = fill_bin(h, 4, seed=12, cache_dir=cache / "a")
-    assert c.stats.get("from_cache") and not a.stats.get("from_cache")
+    assert (a.stats["source"], b.stats["source"], c.stats["source"]) == ("poured", "poured", "cache")
     for k in a.qpos:
         np.testing.assert_array_equal(a.qpos[k], b.qpos[k])
         np.testing.assert_array_equal(a.qpos[k], c.qpos[k])
@@ -315,7 +317,9 @@ def test_stirring_by_hand_rearranges_the_pile_and_leaves_a_valid_bin(tmp_path):
 
     base = FillConfig(stir_duration=0.0)
     stirred = FillConfig(stir_duration=3.0)
-    cells = [SimCell.create("medium", n=8, seed=4, cfg=CellConfig(fill=f), cache_dir=tmp_path) for f in (base, stirred)]
+    # Both poured here (pour=True), so the unstirred pour is this machine's, as the stirred one is.
+    cells = [SimCell.create("medium", n=8, seed=4, cfg=CellConfig(fill=f), cache_dir=tmp_path, pour=True)
+             for f in (base, stirred)]
     coms = [c.truth.coms() for c in cells]
     assert all(c.truth.locations() == ["main_bin"] * 8 for c in cells)
     assert all(mujoco.mj_name2id(c.sim.model, mujoco.mjtObj.mjOBJ_BODY, "stirring_hand") == -1 for c in cells)

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harnesspick.primitives.pick import grasp, lift
+from harnesspick.experiments.demo import grasp_first_fge
+from harnesspick.policy.config import PolicyConfig
+from harnesspick.primitives.pick import lift
 from harnesspick.sim.cell import SimCell
-from harnesspick.sim.oracle import grasp_pose_on_link, safe_height, topmost_trunk_link
 
 
 def _penetrations(cell: SimCell) -> dict[str, float]:
@@ -26,14 +27,17 @@ def _penetrations(cell: SimCell) -> dict[str, float]:
 
 
 def test_forty_harness_bin_survives_a_fast_swing(tmp_path):
+    """The shipped 40-harness bin (the same on every machine), grasped as the robot grasps (the policy's FGE
+    candidates in rank order, the first that closes on something), lifted to the lift point unstopped, then the wrist
+    swung at its rated speeds: whatever harness (or harnesses) the hand holds, nothing passes through a wall, the
+    floor or a finger and the state stays finite."""
     cell = SimCell.create("medium", n=40, seed=0, cache_dir=tmp_path)
+    assert cell.bin.stats["source"] == "shipped"
     b = cell.cfg.layout.main_bin
     floor_w = cell.cfg.layout.to_world(b.center)[2]
-    _, body = topmost_trunk_link(cell)
-    assert grasp(cell.robot.right, cell.robot.right_gripper, cell.wrist_ft, grasp_pose_on_link(cell, body),
-                 safe_height(cell)).ok
+    grasp_first_fge(cell, max_candidates=PolicyConfig().loop.max_grasp_candidates)  # raises if none holds anything
     assert lift(cell.robot.right, cell.wrist_ft, cell.cfg.layout.lift_point, f_stop=1e9,
-                      tilt=cell.cfg.layout.lift_tilt).ok
+                tilt=cell.cfg.layout.lift_tilt).ok
     arm = cell.robot.right
     q0 = arm.joint_positions()
     amp = np.zeros(6)

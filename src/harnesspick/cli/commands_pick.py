@@ -113,7 +113,8 @@ def pick_command(
         "standard", help="standard (one bin, reloaded and shuffled after each success, as the paper), emptying (one"
         " bin, nothing put back) or fresh (a new bin per attempt)"),
     reload: str | None = typer.Option(
-        None, help="standard task's reload after a success: repour (all N poured anew; the default) or return (only"
+        None, help="standard task's reload after a success: repour (a fresh bin of N, the shipped pool's next where"
+        " one is shipped; the default) or return (only"
         " what left the bin, poured back onto the kept pile, stirred and shaken); overrides the cell file's"),
     config: Path | None = typer.Option(None, help="policy config YAML (may start with 'preset: original')"),
     preset: str = typer.Option("paper", help="paper or original (ignored with --config)"),

@@ -39,10 +39,9 @@ def demo_command(
     check_harness(harness)
     policy_cfg, cell_cfg = load_configs(None, "paper", cell_file, None)
     t0 = time.perf_counter()
-    with console.status(f"pouring and settling {n} '{harness}' harnesses (seed {seed}; cached afterwards)..."):
+    with console.status(f"loading or pouring a bin of {n} '{harness}' harnesses (seed {seed})..."):
         cell = SimCell.create(harness, n=n, seed=seed, cfg=cell_cfg)
-    src = "cache" if cell.bin.stats.get("from_cache") else f"poured in {cell.bin.stats['wall_s']:.1f} s"
-    console.print(f"bin ready ({src}); camera backend: {cell.camera.backend}")
+    console.print(f"bin ready ({_bin_source(cell.bin)}); camera backend: {cell.camera.backend}")
     if lift_only:
         _lift_demo(cell, out, f_stop, t0)
         return
@@ -60,6 +59,16 @@ def demo_command(
     run_and_report(method, attempts, harness=harness, n=n, seed=seed, task="emptying", cfg=policy_cfg, out=out,
                    video=video, cell_cfg=cell_cfg)
     console.print(f"first view's FGE grasps: {out}/grasps.png ({time.perf_counter() - t0:.1f} s in all)")
+
+
+def _bin_source(sb) -> str:
+    """Where a bin came from, in words."""
+    src = sb.stats.get("source")
+    if src == "shipped":
+        return "shipped with the package: the same bin on every machine"
+    if src == "cache":
+        return "from the cache"
+    return f"poured in {sb.stats['wall_s']:.1f} s and cached"
 
 
 def _lift_demo(cell, out: Path, f_stop: float, t0: float) -> None:
@@ -94,8 +103,11 @@ def bin_command(
     seed: int = typer.Option(0, help="bin seed"),
     depth_png: Path | None = typer.Option(None, help="also save the simulated depth map here"),
     cell_file: Path | None = typer.Option(None, "--cell", help="simulated cell config YAML/JSON (as for pick --cell)"),
+    pour: bool = typer.Option(False, "--pour", help="pour and settle anew, even where a bin is shipped or cached"
+                              " (a poured bin depends on the machine)"),
 ) -> None:
-    """Pour and settle a bin (or load it from the cache) and print its statistics and entanglement."""
+    """Load a bin (shipped with the package, or cached) or pour and settle it, and print its statistics and
+    entanglement."""
     import numpy as np
 
     from harnesspick.cli.commands_pick import check_harness, load_configs
@@ -103,8 +115,9 @@ def bin_command(
 
     check_harness(harness)
     _, cell_cfg = load_configs(None, "paper", cell_file, None)
-    with console.status(f"pouring and settling {n} '{harness}' harnesses (seed {seed})..."):
-        cell = SimCell.create(harness, n=n, seed=seed, cfg=cell_cfg)
+    with console.status(f"{'pouring' if pour else 'loading or pouring'} {n} '{harness}' harnesses (seed {seed})..."):
+        cell = SimCell.create(harness, n=n, seed=seed, cfg=cell_cfg, pour=pour)
+    console.print(f"bin: {_bin_source(cell.bin)}")
     cell.sim.step(1)
     g = cell.truth.entanglement()
     stats = dict(cell.bin.stats)

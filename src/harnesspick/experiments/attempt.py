@@ -16,11 +16,14 @@ attempt in progress; run again with the same file and it resumes after the last 
 tuned thresholds from that record. Tasks (paper Sec. IV-B):
 
 * ``standard``: one bin of N harnesses, kept full. After each success -- and after any attempt that left a harness
-  outside the main bin -- the bin is reloaded and shuffled (:meth:`SimCell.reload`: by default the N harnesses are
-  poured anew), as the paper does ("after each successful picking, we reload the bin with the same number of wire
-  harnesses and randomly shuffle them"). After a failure that left every harness in the bin, the next attempt
-  starts from the bin as the failure left it, tangles and all. A diverged attempt (whose state MuJoCo reset) goes on
-  with a fresh bin of seed ``seed + i + 1``.
+  outside the main bin -- the bin is reloaded and shuffled, as the paper does ("after each successful picking, we
+  reload the bin with the same number of wire harnesses and randomly shuffle them"): by default
+  (``fill.reload_mode = "repour"``) the next attempt gets a fresh bin of the same count, of seed
+  :func:`~harnesspick.sim.bin_filling.refill_seed` (the shipped pool's next seed where the package ships bins of
+  this harness and count, so the refills are the same on every machine); with ``"return"`` what left the bin is
+  poured back onto the kept pile (:meth:`SimCell.reload`). After a failure that left every harness in the bin, the
+  next attempt starts from the bin as the failure left it, tangles and all. A diverged attempt (whose state MuJoCo
+  reset) goes on with a fresh bin of seed ``seed + i + 1``.
 * ``emptying``: all attempts on one bin, nothing put back, until the main bin is empty (or ``n`` attempts).
 * ``fresh``: attempt i on a fresh bin of seed ``seed + i`` (independent attempts; not a task of the paper).
 
@@ -243,9 +246,17 @@ def run_attempts(
                 rec["reload"] = {"fresh_bin_seed": bin_seed}
             elif rec["truth"]["success"] or any(loc != "main_bin" for loc in rec["truth"]["locations_after"]):
                 t0 = time.perf_counter()
-                sb = cell.reload(_reload_seed(seed, i))
-                rec["reload"] = {"poured_again": sb.stats.get("poured_again", []),
-                                 "wall_s": round(time.perf_counter() - t0, 2)}
+                if cell.cfg.fill.reload_mode == "repour":  # a fresh bin of the same count: the shipped pool's next
+                    from harnesspick.sim.bin_filling import refill_seed
+
+                    bin_seed = refill_seed(cell.harness, n_objects, seed, i, cell.cfg.layout, cell.cfg.fill)
+                    cell.close()
+                    cell = make_cell(harness, n_objects, bin_seed)
+                    rec["reload"] = {"refill_bin_seed": bin_seed, "source": cell.bin.stats.get("source")}
+                else:  # "return": what left the bin is poured back onto the kept pile
+                    sb = cell.reload(_reload_seed(seed, i))
+                    rec["reload"] = {"poured_again": sb.stats.get("poured_again", [])}
+                rec["reload"]["wall_s"] = round(time.perf_counter() - t0, 2)
         if task == "emptying" and diverged:  # a rerun goes on from the state before this attempt
             cell.sim.set_state(before_state)
         if task != "fresh":

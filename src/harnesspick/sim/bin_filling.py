@@ -22,8 +22,6 @@ restored into any model that contains the same harnesses (the full cell with the
 
 from __future__ import annotations
 
-import hashlib
-import json
 import logging
 import time
 from dataclasses import dataclass, field
@@ -34,6 +32,15 @@ import mujoco
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from harnesspick.sim.bin_store import (
+    ShippedBins,
+    bin_file_name,
+    read_bin_file,
+    recipe_name,
+    scene_key,
+    write_bin_file,
+)
+from harnesspick.sim.bin_store import cache_dir as bin_cache_dir
 from harnesspick.sim.engine import Simulation, SimulationDiverged, body_speeds
 from harnesspick.sim.harness import HarnessSpec, add_harness, harness_body_ids
 from harnesspick.sim.layout import ENV_CONAFFINITY, ENV_CONTYPE, CellLayout, add_bin, physics_options, set_drop_walls
@@ -43,6 +50,7 @@ log = logging.getLogger(__name__)
 _HAND_WAIT = 1.0  # m above the bin floor where the stirring hand waits, out of the way
 
 FILLING_VERSION = 2  # bump when the procedure changes, so cached scenes are not reused across versions
+RECIPE = recipe_name(FILLING_VERSION)  # the shipped store's folder for bins of this procedure
 
 
 class FillConfig(BaseModel):
@@ -55,8 +63,9 @@ class FillConfig(BaseModel):
     pour_radius: float = Field(0.6, gt=0.0, le=1.0, description="release spots within this fraction of the bin")
     stir_duration: float = Field(0.0, ge=0.0, description="s of stirring by a hand after pouring (0: none)")
     reload_mode: Literal["repour", "return"] = Field(
-        "repour", description="how reload_bin reloads a bin in use after a success: 'repour' pours all N again from a"
-        " new seed (the paper shuffles 'to ensure that the robot encounters different entanglement patterns');"
+        "repour", description="how the Standard task reloads the bin after a success: 'repour' gives the next attempt a"
+        " fresh bin of the same count (refill_seed: the shipped pool's next bin where one is shipped, the same on every"
+        " machine; the paper shuffles 'to ensure that the robot encounters different entanglement patterns');"
         " 'return' pours only what left the bin back on top of the kept pile, stirs and shakes (measured: the"
         " returned harness stayed on top and was the next pick in 15 of 23 successes, docs/bin-calibration.md)")
     reload_stir_duration: float = Field(
@@ -395,6 +404,12 @@ class BinFillError(RuntimeError):
     """No valid scene after all retries."""
 
 
+def bin_scene_key(harness: HarnessSpec, n: int, seed: int, layout: CellLayout, cfg: FillConfig) -> str:
+    """The key under which the bin of (harness, n, seed, bin geometry, filling settings) is shipped and cached."""
+    return scene_key(RECIPE, harness.digest(), n, seed, layout.main_bin.model_dump(mode="json"),
+                     cfg.model_dump(mode="json", exclude={"reload_stir_duration", "reload_mode"}))
+
+
 def fill_bin(
     harness: HarnessSpec,
     n: int,
@@ -402,26 +417,38 @@ def fill_bin(
     layout: CellLayout | None = None,
     cfg: FillConfig | None = None,
     cache_dir: str | Path | None = None,
+    pour: bool = False,
 ) -> SettledBin:
-    """A settled bin of ``n`` harnesses for ``seed``: from the cache when present, else poured now.
+    """A settled bin of ``n`` harnesses for ``seed``: the shipped bin where the package has one (the same on every
+    machine, :mod:`harnesspick.sim.bin_store`), else from the cache, else poured now and cached.
 
-    Same (harness type, n, seed, layout, procedure) gives the same scene. ``cache_dir=None`` uses
-    ``$HARNESSPICK_CACHE`` or ``~/.cache/harnesspick``.
+    ``stats["source"]`` says which: ``shipped``, ``cache`` or ``poured``. ``pour=True`` pours anew whatever is
+    stored (the result replaces the cache entry; a shipped bin is never changed). ``cache_dir=None`` uses
+    ``$HARNESSPICK_CACHE`` or ``~/.cache/harnesspick``. A poured bin depends on the machine (pouring is chaotic); the
+    same machine, harness type, n, seed, layout and procedure give the same one.
     """
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
     layout = layout or CellLayout()
     cfg = cfg or FillConfig()
-    key = hashlib.sha1(
-        json.dumps([FILLING_VERSION, harness.digest(), n, seed, layout.main_bin.model_dump(),
-                    cfg.model_dump(exclude={"reload_stir_duration", "reload_mode"})], sort_keys=True).encode()
-    ).hexdigest()[:16]
-    cache = _cache_path(cache_dir) / f"bin_{harness.name}_{n}_{seed}_{key}.npz"
-    if cache.exists():
-        try:
-            return _load(cache, harness)
-        except Exception as e:  # a corrupt cache entry is rebuilt, not trusted
-            log.warning("ignoring unreadable cached scene %s: %s", cache, e)
+    key = bin_scene_key(harness, n, seed, layout, cfg)
+    cache = bin_cache_dir(cache_dir) / bin_file_name(harness.name, n, seed, key)
+    if not pour:
+        shipped = ShippedBins(RECIPE).path(harness.name, n, seed, key)
+        if shipped is not None:
+            return _load(shipped, harness, "shipped")  # package data: an unreadable one is an install error, raised
+        if cache.exists():
+            try:
+                return _load(cache, harness, "cache")
+            except ValueError as e:  # a corrupt cache entry is rebuilt, not trusted
+                log.warning("ignoring unreadable cached scene %s: %s", cache, e)
+    sb = pour_bin(harness, n, seed, layout, cfg)
+    _save(cache, sb, key)
+    return sb
+
+
+def pour_bin(harness: HarnessSpec, n: int, seed: int, layout: CellLayout, cfg: FillConfig) -> SettledBin:
+    """Pour, settle and validate a bin now (no store, no cache); rejected scenes are re-poured from derived seeds."""
     reasons = []
     for attempt in range(cfg.max_retries + 1):
         sub = int(np.random.SeedSequence([seed, attempt]).generate_state(1)[0])
@@ -434,7 +461,7 @@ def fill_bin(
         sb.seed = seed
         sb.stats["attempts"] = attempt + 1
         sb.stats["rejections"] = reasons
-        _save(cache, sb)
+        sb.stats["source"] = "poured"
         return sb
     raise BinFillError(f"no valid bin of {n} '{harness.name}' harnesses for seed {seed}: " + "; ".join(reasons))
 
@@ -482,24 +509,51 @@ def reload_bin(
                        + "; ".join(reasons))
 
 
-def _cache_path(cache_dir: str | Path | None) -> Path:
-    import os
-
-    p = Path(cache_dir or os.environ.get("HARNESSPICK_CACHE", Path.home() / ".cache" / "harnesspick"))
-    p.mkdir(parents=True, exist_ok=True)
-    return p
-
-
-def _save(path: Path, sb: SettledBin) -> None:
-    tmp = path.with_suffix(".tmp.npz")
-    meta = json.dumps({"n": sb.n, "seed": sb.seed, "rest_seed": sb.rest_seed, "stats": sb.stats})
-    np.savez(tmp, __meta__=np.array(meta), **{k: v for k, v in sb.qpos.items()})
-    tmp.replace(path)
+def _save(path: Path, sb: SettledBin, key: str) -> None:
+    meta = {"n": sb.n, "seed": sb.seed, "rest_seed": sb.rest_seed, "harness": sb.harness.name,
+            "harness_digest": sb.harness.digest(), "filling_version": FILLING_VERSION, "recipe": RECIPE, "key": key,
+            "stats": {k: v for k, v in sb.stats.items() if k != "source"}}
+    write_bin_file(path, meta, sb.qpos)
 
 
-def _load(path: Path, harness: HarnessSpec) -> SettledBin:
-    with np.load(path) as z:
-        meta = json.loads(str(z["__meta__"]))
-        qpos = {k: z[k] for k in z.files if k != "__meta__"}
-    meta["stats"]["from_cache"] = True
-    return SettledBin(harness, meta["n"], meta["seed"], meta["rest_seed"], qpos, meta["stats"])
+def _load(path: Path, harness: HarnessSpec, source: str) -> SettledBin:
+    meta, qpos = read_bin_file(path)
+    digest = meta.get("harness_digest")
+    if digest is not None and digest != harness.digest():
+        raise ValueError(f"bin file {path} is of harness digest {digest}, not {harness.digest()}")
+    stats = dict(meta["stats"], source=source)
+    return SettledBin(harness, meta["n"], meta["seed"], meta["rest_seed"], qpos, stats)
+
+
+def ship_bin(harness: HarnessSpec, n: int, seed: int, root: Path | None = None) -> Path:
+    """Pour the bin of (harness, n, seed) with the default layout and filling settings into the shipped store
+    (maintainers: ``harnesspick bins build``); an existing file is kept. Returns its path."""
+    from harnesspick.sim.bin_store import STORE_DIR
+
+    layout, cfg = CellLayout(), FillConfig()
+    key = bin_scene_key(harness, n, seed, layout, cfg)
+    path = Path(root or STORE_DIR) / RECIPE / bin_file_name(harness.name, n, seed, key)
+    if not path.exists():
+        _save(path, pour_bin(harness, n, seed, layout, cfg), key)
+    return path
+
+
+def shipped_seeds(harness: HarnessSpec, n: int, layout: CellLayout | None = None,
+                  cfg: FillConfig | None = None) -> list[int]:
+    """Seeds of the shipped bins of exactly this harness spec, count, bin geometry and filling settings (sorted;
+    empty where the package ships none)."""
+    layout, cfg = layout or CellLayout(), cfg or FillConfig()
+    store = ShippedBins(RECIPE)
+    return sorted(e.seed for e in store.entries()
+                  if e.harness == harness.name and e.n == n and e.harness_digest == harness.digest()
+                  and e.key == bin_scene_key(harness, n, e.seed, layout, cfg) and e.path.exists())
+
+
+def refill_seed(harness: HarnessSpec, n: int, run_seed: int, attempt: int, layout: CellLayout | None = None,
+                cfg: FillConfig | None = None) -> int:
+    """The bin seed a Standard run of ``run_seed`` refills with after ``attempt``: the shipped pool's seed
+    ``(run_seed + attempt + 1) mod pool size`` where the package ships bins of this harness and count (so a refill
+    is the same bin on every machine), else ``run_seed + attempt + 1`` (poured on first use, then cached)."""
+    pool = shipped_seeds(harness, n, layout, cfg)
+    k = run_seed + attempt + 1
+    return pool[k % len(pool)] if pool else k

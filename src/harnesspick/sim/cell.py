@@ -1,6 +1,6 @@
 """The whole simulated picking cell: NEXTAGE, grippers, wrist F/T sensor, depth camera, bins, harnesses.
 
->>> cell = SimCell.create("medium", n=15, seed=0)   # pours (or loads from cache) a settled bin
+>>> cell = SimCell.create("medium", n=15, seed=0)   # a settled bin: shipped, cached, or poured now
 >>> frame = cell.camera.capture()                   # DepthCamera
 >>> cell.robot.right.move_tool(...)                 # Arm; cell.robot.right_gripper is a Gripper
 >>> cell.ft.latest().fz                             # ForceTorqueSensor
@@ -108,11 +108,14 @@ class SimCell:
         seed: int = 0,
         cfg: CellConfig | None = None,
         cache_dir: str | Path | None = None,
+        pour: bool = False,
     ) -> SimCell:
-        """A cell with a settled bin of ``n`` harnesses (preset name, file, or spec) for ``seed``."""
+        """A cell with a settled bin of ``n`` harnesses (preset name, file, or spec) for ``seed``: the shipped bin
+        where the package has one, else cached or poured (:func:`~harnesspick.sim.bin_filling.fill_bin`;
+        ``pour=True`` pours anew)."""
         cfg = cfg or CellConfig()
         spec = harness if isinstance(harness, HarnessSpec) else get_harness_spec(harness)
-        sb = fill_bin(spec, n, seed, cfg.layout, cfg.fill, cache_dir)
+        sb = fill_bin(spec, n, seed, cfg.layout, cfg.fill, cache_dir, pour=pour)
         return cls(sb, cfg)
 
     # --- device views for the policy ---

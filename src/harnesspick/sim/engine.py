@@ -1,12 +1,30 @@
-"""The physics engine wrapper: steps MuJoCo, runs periodic hooks, and refuses to continue a diverged solve."""
+"""The physics engine wrapper: steps MuJoCo, runs periodic hooks, and refuses to continue a diverged solve.
+
+MuJoCo's own warnings ("Nan, Inf or huge value in QACC...") go to the Python logger ``harnesspick.mujoco`` instead of
+MuJoCo's default, a ``MUJOCO_LOG.TXT`` file in the working directory, unless the process installed a MuJoCo warning
+handler of its own first. Each divergence the engine detects is logged on ``harnesspick.sim.engine`` as it raises
+:class:`SimulationDiverged`, caught or not.
+"""
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+
+log = logging.getLogger(__name__)
+mujoco_log = logging.getLogger("harnesspick.mujoco")
+
+
+def _mujoco_warning(message: str) -> None:
+    mujoco_log.warning("MuJoCo: %s", message.strip())
+
+
+if mujoco.get_mju_user_warning() is None:
+    mujoco.set_mju_user_warning(_mujoco_warning)
 
 
 def body_speeds(model: mujoco.MjModel, data: mujoco.MjData, bodies: np.ndarray | None = None) -> np.ndarray:
@@ -96,21 +114,26 @@ class Simulation:
         if counts != self._bad_seen:
             what = [n for n, a, b in zip(("qacc", "qvel", "qpos"), counts, self._bad_seen, strict=True) if a > b]
             self._bad_seen = counts
-            raise SimulationDiverged(
+            raise self._diverged(
                 f"MuJoCo reported bad {'/'.join(what)} (NaN, Inf or huge values: solver divergence) near "
                 f"t={d.time:.3f} s and reset the state, so the run cannot continue from it"
             )
         if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
-            raise SimulationDiverged(f"non-finite state at t={d.time:.3f} s")
+            raise self._diverged(f"non-finite state at t={d.time:.3f} s")
         if self.model.nbody > 1:
             speed = body_speeds(self.model, d)
             vmax = float(speed.max())
             if vmax > self.max_speed:
                 body = int(speed.argmax()) + 1
                 name = mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, body) or str(body)
-                raise SimulationDiverged(
+                raise self._diverged(
                     f"body '{name}' moves at {vmax:.1f} m/s (> {self.max_speed} m/s) at t={d.time:.3f} s"
                 )
+
+    @staticmethod
+    def _diverged(message: str) -> SimulationDiverged:
+        log.warning("simulation diverged: %s", message)
+        return SimulationDiverged(message)
 
     def keep_awake(self, body: int) -> None:
         """Reset MuJoCo's sleep counter of ``body``'s kinematic tree to fully awake.
