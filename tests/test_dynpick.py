@@ -20,15 +20,12 @@ from harnesspick.devices.dynpick import (
     DynPickSensor,
     FrameTimeoutError,
     GarbledFrameError,
-    SensorDisconnectedError,
-    SensorSaturatedError,
     ShortFrameError,
-    StaleDataError,
-    TareError,
     format_frame,
     load_zero_file,
     parse_frame,
 )
+from harnesspick.devices.errors import SensorDisconnectedError, SensorSaturatedError, StaleDataError, TareError
 from harnesspick.devices.interfaces import ForceTorqueSensor
 from harnesspick.signals.recordings import load_recording
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harnesspick.devices.dynpick import StaleDataError
+from harnesspick.devices.errors import StaleDataError
 from harnesspick.devices.interfaces import Arm, DepthCamera, DepthFrame, ForceTorqueSensor, Gripper, Pose
 from harnesspick.devices.replay import (
     RecordedAttempt,

@@ -11,9 +11,15 @@ from pathlib import Path
 from typing import TypeVar
 
 import yaml
-from pydantic import BaseModel, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError
 
 M = TypeVar("M", bound=BaseModel)
+
+
+class ConfigModel(BaseModel):
+    """Base of every harnesspick config model: unknown fields are errors (a typo never passes silently)."""
+
+    model_config = ConfigDict(extra="forbid")
 
 
 def read_mapping(path: str | Path, what: str) -> dict:

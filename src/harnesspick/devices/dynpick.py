@@ -47,6 +47,13 @@ from typing import Any, Protocol
 import numpy as np
 import serial
 
+from harnesspick.devices.errors import (
+    DeviceError,
+    SensorDisconnectedError,
+    SensorSaturatedError,
+    StaleDataError,
+    TareError,
+)
 from harnesspick.devices.interfaces import WrenchSample
 
 log = logging.getLogger(__name__)
@@ -73,41 +80,10 @@ AXES = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 
 
 # ---------------------------------------------------------------------------------------------------------
-# Errors. They are generic for any force sensor; the replay backend raises the same ones.
+# Errors. The sensor errors are generic (devices.errors: every backend raises them); frame errors are DynPick's.
 
 
-class ForceSensorError(RuntimeError):
-    """Base class of force/torque sensor errors."""
-
-
-class StaleDataError(ForceSensorError):
-    """The newest sample is older than the staleness bound (or there is none).
-
-    ``samples`` holds whatever :meth:`read_since` had collected, so a caller may still inspect it.
-    """
-
-    def __init__(self, message: str, samples: Sequence[WrenchSample] = ()) -> None:
-        super().__init__(message)
-        self.samples = list(samples)
-
-
-class SensorDisconnectedError(StaleDataError):
-    """The serial port is closed or failed; no fresh samples are arriving."""
-
-
-class SensorSaturatedError(ForceSensorError):
-    """The newest sample has a channel at the ADC rails: the real load is at least as large."""
-
-    def __init__(self, message: str, sample: DynPickSample) -> None:
-        super().__init__(message)
-        self.sample = sample
-
-
-class TareError(ForceSensorError):
-    """Taring failed (no fresh samples, or a saturated sample during the tare window)."""
-
-
-class FrameError(ValueError):
+class FrameError(DeviceError, ValueError):
     """A reply that is not a valid DynPick frame."""
 
 

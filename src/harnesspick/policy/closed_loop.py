@@ -271,7 +271,7 @@ class ClosedLoop:
             if lift_stopped or (force_swing and not (want_regrasp and can_regrasp)):
                 a.decide(("lift stopped (" + lg.message + ")" if lift_stopped else "after a failed transport")
                          + f": swing theta={np.round(theta, 3).tolist()}")
-                a.record(swing(d.main, d.ft, theta, c.swing.omega, c.swing.n, c.swing.bilateral))
+                a.record(swing(d.main, d.ft, theta, c.swing.omega, c.swing.n, c.swing.bilateral, f_max=th.f_max))
                 r.n_swing += 1
                 if lift_stopped:
                     a.record(monitored_move(d.main, d.ft, lift_pos, None, th.f_max, lc.relift_speed,
@@ -284,7 +284,7 @@ class ClosedLoop:
             elif flat is not None:
                 a.decide(f"lift not stopped, Fz not flat ({flat.reason}): no regrasp")
             if c.spin.enabled:
-                a.record(spin(d.main, d.ft, c.spin.theta5, c.spin.omega, c.spin.n))
+                a.record(spin(d.main, d.ft, c.spin, f_max=th.f_max))
             tr = a.record(transport(d.main, d.ft, p.transport, self.tuner.f_stop, th.f_max, lc.transport_speed,
                                     d.chest, p.transport_chest_yaw, lc.chest_speed))
             r.n_transport += 1
@@ -340,15 +340,8 @@ class ClosedLoop:
         rc = c.regrasp
         assert d.support is not None and d.support_gripper is not None
         lift_pos = np.array([*c.poses.lift_xy, c.poses.lift_height])
-        log = a.record(regrasp(d.main, d.main_gripper, d.support, d.support_gripper, d.ft, rc.handover,
-                               support_below=rc.support_below, support_approach=rc.support_approach,
-                               support_depth=rc.support_depth, pull=rc.pull, close_on_contact=rc.close_on_contact,
-                               main_backoff=rc.main_backoff, main_below=rc.main_below, speed=rc.speed,
-                               settle=rc.torque_settle, window=rc.torque_window, min_width=rc.min_width,
-                               support_min_width=rc.support_min_width, contact_force=rc.contact_force,
-                               search=rc.search, approach_speed=rc.approach_speed,
-                               end_pose=None, f_max=c.thresholds.f_max, main_via=rc.main_via,
-                               support_via=rc.support_via))
+        log = a.record(regrasp(d.main, d.main_gripper, d.support, d.support_gripper, d.ft, rc,
+                               f_max=c.thresholds.f_max))
         r.n_regrasp += 1
         if not log.ok:
             a.decide(f"regrasp failed: {log.message}")
@@ -394,8 +387,7 @@ class OpenLoop:
                                     via_height=min(safe, z), then=(*xy, z), tilt=p.lift_tilt))
             if act is not None and act > 0:
                 a.decide(f"circling action {act}")
-                a.record(circle(dev.main, dev.ft, act, scale_xy=c.circle.scale_xy, rise=c.circle.rise,
-                                speed=c.circle.speed, theta5=c.spin.theta5, omega=c.spin.omega, f_max=th.f_max))
+                a.record(circle(dev.main, dev.ft, act, c.circle, c.spin, f_max=th.f_max))
                 a.res.n_circle += 1
             a.record(transport(dev.main, dev.ft, p.transport, None, th.f_max, lc.transport_speed, dev.chest,
                                p.transport_chest_yaw, lc.chest_speed))

@@ -1,5 +1,8 @@
 """Configuration of the closed loop (Algorithm 1), its online tuning (Algorithm 2), the primitives and the cell poses.
 
+Each primitive's own settings live beside it (``SwingConfig`` in ``primitives/swing.py``, ``SpinConfig``,
+``RegraspConfig``, ``CircleConfig``); :class:`PolicyConfig` gathers them with the thresholds, poses and loop settings.
+
 Two presets:
 
 * ``paper`` (the defaults): the paper's parameters, Section IV-A: delta_theta = pi/18, delta_F = 0.1 N,
@@ -21,37 +24,22 @@ from pathlib import Path
 from typing import Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
-from harnesspick.config_io import read_mapping, validate_mapping
+from harnesspick.config_io import ConfigModel, read_mapping, validate_mapping
 from harnesspick.perception.fge import FGEConfig
+from harnesspick.primitives.circle import CircleConfig
+from harnesspick.primitives.regrasp import RegraspConfig
+from harnesspick.primitives.spin import SpinConfig
+from harnesspick.primitives.swing import SwingConfig
+
+__all__ = ["CellPoses", "CircleConfig", "LoopConfig", "PolicyConfig", "RegraspConfig", "SpinConfig", "SwingConfig",
+           "ThresholdConfig"]
 
 Vec3 = tuple[float, float, float]
 
 
-class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-class SwingConfig(_Model):
-    """Swing a = (theta3, theta4, theta5, omega, n) on the main arm's wrist joints J3 (yaw), J4 (pitch), J5 (roll)."""
-
-    theta0: Vec3 = Field((math.pi / 4, math.pi / 3, math.pi / 3), description="initial (theta3, theta4, theta5)")
-    delta_theta: float = Field(math.pi / 18, ge=0, description="added to every |theta_i| after a failed transport")
-    theta_max: Vec3 = Field((math.pi / 2, 1.4, math.pi / 2), description="cap on |theta_i| while tuning")
-    omega: float = Field(math.pi / 2, gt=0, description="peak joint speed of the swing (rad/s)")
-    n: int = Field(2, ge=1, description="repeats (out and back each)")
-    bilateral: bool = Field(False, description="alternate the stroke direction (+theta, -theta, ...)")
-
-
-class SpinConfig(_Model):
-    """The two-way J5 spin Swing((0, 0, theta5_hat), omega_hat, 2) before every transport."""
-
-    enabled: bool = True
-    theta5: float = Field(5 * math.pi / 12, ge=0, description="theta5_hat: +-75 deg = the original 150 deg sweep")
-    omega: float = Field(math.pi, gt=0, description="omega_hat (rad/s)")
-    n: int = Field(2, ge=1, description="strokes: +theta5_hat, then -theta5_hat, then back")
-
+_Model = ConfigModel
 
 class ThresholdConfig(_Model):
     """Force thresholds (tared Fz, N) and their online tuning (Algorithm 2)."""
@@ -70,59 +58,6 @@ class ThresholdConfig(_Model):
     fail_patience: int = Field(3, ge=1, description="... for this many updates in a row")
     empty_fz: float = Field(0.25, ge=0, description="F_z^t below this: nothing held, not added to L")
     f_max: float = Field(25.0, gt=0, description="safety: |F| above this aborts and opens the gripper")
-
-
-class RegraspConfig(_Model):
-    """Dual-arm regrasp: main (right) arm horizontal at the hand-over pose, support (left) arm grasps below."""
-
-    enabled: bool = True
-    handover: Vec3 = Field((0.40, -0.25, 0.20), description="main TCP at the hand-over (approach +x, horizontal)")
-    torque_settle: float = Field(0.6, ge=0, description="wait before averaging the wrist torque (s)")
-    torque_window: float = Field(0.5, gt=0, description="averaging window of the wrist torque (s)")
-    support_below: float = Field(0.12, gt=0, description="support grasp this far below the main TCP")
-    support_approach: float = Field(0.14, gt=0, description="support comes in along -y from this far")
-    support_depth: float = Field(
-        0.09, ge=0, description="the support's sweep ends this far past the main TCP along its approach (-y)"
-    )
-    pull: float = Field(
-        0.14, ge=0, description="support pulls the harness up by this much (the main then regrasps above the bin wall)"
-    )
-    main_backoff: float = Field(0.10, gt=0, description="main arm backs off along -x by this much")
-    main_below: float = Field(0.10, gt=0, description="main regrasps this far below the support TCP")
-    contact_force: float = Field(
-        3.0, gt=0, description="a guarded approach stops when the main wrist force changes by this much (N)"
-    )
-    search: tuple[float, ...] = Field(
-        (0.0, -0.035, 0.035), min_length=1,
-        description="jaw-axis offsets (m) tried in turn by the guarded approaches",
-    )
-    close_on_contact: bool = Field(
-        True, description="a guarded approach that meets the cable closes there (False: backs out, next offset)"
-    )
-    approach_speed: float = Field(0.1, gt=0, le=1, description="speed scale of the guarded approaches")
-    speed: float = Field(0.5, gt=0, le=1)
-    max_regrasps: int = Field(2, ge=0, description="regrasps per attempt at most")
-    min_width: float = Field(0.002, ge=0, description="a closed gripper narrower than this holds nothing")
-    support_min_width: float = Field(0.0005, ge=0, description="... for the support gripper (sim: ~1 mm held)")
-    main_via: tuple[float, ...] | None = Field((-0.10, 0.25, -2.08, -0.37, -1.30, -2.53),
-                                               description="main joints near the hand-over (IK seed); None: skip")
-    support_via: tuple[float, ...] | None = Field((-0.13, -0.27, -1.28, 1.31, -0.13, 1.59),
-                                                  description="support joints near its pre-grasp; None: skip")
-
-
-class CircleConfig(_Model):
-    """The prior work's circling (helix) extraction, scaled to this cell's reach (original-code-facts sec. 2.3)."""
-
-    scale_xy: float = Field(0.4, gt=0, description="the original helix spans 0.19 x 0.95 m; scaled by this")
-    rise: float = Field(0.10, ge=0, description="height gained over one full helix (original 10 cm)")
-    speed: float = Field(0.6, gt=0, le=1)
-    start_xy: tuple[float, float] = Field(
-        (0.45, -0.15),
-        description="TCP (x, y) the helix starts from, tool tilted by poses.lift_tilt: 3 cm further out than the lift"
-        " point, where the full helix is reachable for every yaw (9 of 9, >= 32 mm hand clearance, measured with the"
-        " robot's IK along the helix); started at the lift point (0.42, -0.15) only 2 of 9 yaws reached it all",
-    )
-    default_action: int = Field(4, ge=0, le=6, description="action of the FGE-order stand-in (4 = full + spin)")
 
 
 class CellPoses(_Model):

@@ -18,11 +18,29 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from pydantic import Field
 
+from harnesspick.config_io import ConfigModel
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Pose
 from harnesspick.primitives.guards import ForceGuard
 from harnesspick.primitives.pick import PrimitiveLog
-from harnesspick.primitives.spin import OMEGA_HAT, THETA5_HAT, spin
+from harnesspick.primitives.spin import SpinConfig, spin
+
+
+class CircleConfig(ConfigModel):
+    """The prior work's circling (helix) extraction, scaled to this cell's reach (original-code-facts sec. 2.3)."""
+
+    scale_xy: float = Field(0.4, gt=0, description="the original helix spans 0.19 x 0.95 m; scaled by this")
+    rise: float = Field(0.10, ge=0, description="height gained over one full helix (original 10 cm)")
+    speed: float = Field(0.6, gt=0, le=1)
+    start_xy: tuple[float, float] = Field(
+        (0.45, -0.15),
+        description="TCP (x, y) the helix starts from, tool tilted by poses.lift_tilt: 3 cm further out than the lift"
+        " point, where the full helix is reachable for every yaw (9 of 9, >= 32 mm hand clearance, measured with the"
+        " robot's IK along the helix); started at the lift point (0.42, -0.15) only 2 of 9 yaws reached it all",
+    )
+    default_action: int = Field(4, ge=0, le=6, description="action of the FGE-order stand-in (4 = full + spin)")
+
 
 ACTIONS = ("a_dl", "a_h", "a_hs", "a_f", "a_fs", "a_tf", "a_tfs")
 # Original full-helix waypoints relative to its start o = (0.537, 0.160, 0.320) m (z as a fraction of the rise).
@@ -59,10 +77,11 @@ def helix_waypoints(action: int, start: Sequence[float], scale_xy: float = 0.4, 
 
 
 def circle(
-    arm: Arm, ft: ForceTorqueSensor, action: int, *, scale_xy: float = 0.4, rise: float = 0.10, speed: float = 0.6,
-    theta5: float = THETA5_HAT, omega: float = OMEGA_HAT, f_max: float = 25.0,
+    arm: Arm, ft: ForceTorqueSensor, action: int, cfg: CircleConfig, spin_cfg: SpinConfig, *, f_max: float,
 ) -> PrimitiveLog:
-    """Run circling action ``action`` (0..6) from the current TCP position, keeping the tool orientation."""
+    """Run circling action ``action`` (0..6) from the current TCP position, keeping the tool orientation: the helix
+    of ``cfg``, then for actions 2, 4 and 6 the spin of ``spin_cfg``; |F| > ``f_max`` (N) aborts."""
+    scale_xy, rise, speed = cfg.scale_xy, cfg.rise, cfg.speed
     start = arm.tool_pose()
     pts = helix_waypoints(action, start.position, scale_xy, rise)
     log = PrimitiveLog("circle", {"action": int(action), "name": ACTIONS[action], "scale_xy": scale_xy,
@@ -81,7 +100,7 @@ def circle(
             break
     log.forces = guard.samples()
     if log.ok and action in (2, 4, 6):
-        sp = spin(arm, ft, theta5, omega, 2, guard=ForceGuard(ft, None, f_max))
+        sp = spin(arm, ft, spin_cfg, guard=ForceGuard(ft, None, f_max))
         log.motions += sp.motions
         log.forces += sp.forces
         log.params["spin"] = sp.params

@@ -12,58 +12,76 @@ from harnesspick.devices.interfaces import ForceTorqueSensor, WrenchSample
 
 @dataclass
 class ForceGuard:
-    """A motion monitor on the (already tared) wrist sensor.
+    """The motion monitor on the (already tared) wrist sensor: every primitive's F_stop and F_max check.
 
-    Stops the motion when Fz > ``f_stop`` (if given) and, for safety, when |F| > ``f_max`` or the force is
-    not finite or the sensor raises. ``stopped`` / ``safety`` / ``reason`` say what happened; ``peak_fz`` and
-    ``peak_force`` track the largest values seen.
+    Pass it as ``monitor=`` to an :class:`~harnesspick.devices.interfaces.Arm` move; it is called once per control
+    period. ``f_stop`` and ``f_max`` come from the caller's config (``PolicyConfig.thresholds``); there are no
+    defaults here. Each call examines every sample that arrived since the last call (a sensor faster than the
+    control loop can deliver several), oldest first, and stops the motion at the first one with Fz > ``f_stop`` (if given; N,
+    tool frame at tare, + = pulling down) or, for safety, |F| > ``f_max`` (N), a non-finite force, or any error the
+    sensor raises (stale data, a lost link, saturation: :mod:`harnesspick.devices.errors`). ``stopped`` / ``safety``
+    / ``reason`` say what happened, ``crossing`` is the sample that tripped it; ``peak_fz`` and ``peak_force`` track
+    the largest values seen. Call :meth:`begin` before each motion.
     """
 
     ft: ForceTorqueSensor
-    f_stop: float | None = None
-    f_max: float = 25.0
+    f_stop: float | None
+    f_max: float
     stopped: bool = False
     safety: bool = False
     reason: str = ""
     peak_fz: float = -np.inf
     peak_force: float = 0.0
     t_start: float = field(default=0.0)
+    crossing: WrenchSample | None = None
+    _next_t: float = field(default=-np.inf, repr=False)
 
     def begin(self, f_stop: float | None = None) -> ForceGuard:
         """Reset before a motion (optionally with a new F_stop); returns self."""
         self.f_stop = f_stop if f_stop is not None else self.f_stop
         self.stopped = self.safety = False
         self.reason = ""
+        self.crossing = None
         self.peak_fz, self.peak_force = -np.inf, 0.0
         self.t_start = self._now()
+        self._next_t = self.t_start  # the newest sample at the start is examined too
         return self
 
     def _now(self) -> float:
         try:
             return float(self.ft.latest().t)
-        except Exception:  # noqa: BLE001 - the clock only bounds read_since
-            return 0.0
+        except Exception:  # noqa: BLE001 - the clock only bounds read_since; the first call reports the error
+            return -np.inf
 
     def __call__(self) -> bool:
         if self.stopped or self.safety:
             return True
         try:
-            s = self.ft.latest()
+            newest = self.ft.latest()  # also the sensor's staleness and saturation checks, every period
+            if newest.t < self._next_t:
+                return False  # nothing new since the last call
+            new = [s for s in self.ft.read_since(self._next_t) if s.t >= self._next_t] or [newest]
         except Exception as e:  # noqa: BLE001 - fail-safe: any sensor problem stops the arm
             self.safety, self.reason = True, f"force sensor error: {type(e).__name__}: {e}"
             return True
+        self._next_t = float(new[-1].t) + 1e-9
+        return any(self._examine(s) for s in new)
+
+    def _examine(self, s: WrenchSample) -> bool:
         f = np.asarray(s.force, float)
         if not np.isfinite(f).all():
-            self.safety, self.reason = True, f"non-finite force at t={s.t:.3f} s"
+            self.safety, self.reason, self.crossing = True, f"non-finite force at t={s.t:.3f} s", s
             return True
         mag = float(np.linalg.norm(f))
         self.peak_force = max(self.peak_force, mag)
         self.peak_fz = max(self.peak_fz, float(f[2]))
         if mag > self.f_max:
-            self.safety, self.reason = True, f"|F| {mag:.2f} N > F_max {self.f_max:.2f} N at t={s.t:.2f} s"
+            self.safety, self.crossing = True, s
+            self.reason = f"|F| {mag:.2f} N > F_max {self.f_max:.2f} N at t={s.t:.2f} s"
             return True
         if self.f_stop is not None and f[2] > self.f_stop:
-            self.stopped, self.reason = True, f"Fz {f[2]:.2f} N > F_stop {self.f_stop:.2f} N at t={s.t:.2f} s"
+            self.stopped, self.crossing = True, s
+            self.reason = f"Fz {f[2]:.2f} N > F_stop {self.f_stop:.2f} N at t={s.t:.2f} s"
             return True
         return False
 

@@ -33,8 +33,10 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from pydantic import Field
 from scipy.spatial.transform import Rotation
 
+from harnesspick.config_io import ConfigModel
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose
 from harnesspick.primitives.guards import ContactGuard, ForceGuard
 from harnesspick.primitives.orientation import as_rotation, as_wxyz
@@ -54,12 +56,51 @@ def tool_frame(approach: Sequence[float], x_axis: Sequence[float]) -> np.ndarray
 MAIN_HORIZONTAL = tool_frame((1, 0, 0), (0, 0, 1))
 MAIN_HORIZONTAL_ROLLED = tool_frame((1, 0, 0), (0, 0, -1))
 """The hand-over orientation rolled by pi: the pair the torque test compares; either is a valid start."""
-MAIN_VIA = (-0.10, 0.25, -2.08, -0.37, -1.30, -2.53)
-"""Main-arm joints (rad) near the default hand-over pose: the local IK starts from here (simulated cell)."""
-SUPPORT_VIA = (-0.13, -0.27, -1.28, 1.31, -0.13, 1.59)
-"""Support-arm joints (rad) near its default pre-grasp pose (simulated cell)."""
 SUPPORT_HORIZONTAL = tool_frame((0, -1, 0), (0, 0, 1))
 TOOL_DOWN = tool_frame((0, 0, -1), (1, 0, 0))
+
+
+Vec3 = tuple[float, float, float]
+
+
+class RegraspConfig(ConfigModel):
+    """Dual-arm regrasp: main (right) arm horizontal at the hand-over pose, support (left) arm grasps below."""
+
+    enabled: bool = True
+    handover: Vec3 = Field((0.40, -0.25, 0.20), description="main TCP at the hand-over (approach +x, horizontal)")
+    torque_settle: float = Field(0.6, ge=0, description="wait before averaging the wrist torque (s)")
+    torque_window: float = Field(0.5, gt=0, description="averaging window of the wrist torque (s)")
+    support_below: float = Field(0.12, gt=0, description="support grasp this far below the main TCP")
+    support_approach: float = Field(0.14, gt=0, description="support comes in along -y from this far")
+    support_depth: float = Field(
+        0.09, ge=0, description="the support's sweep ends this far past the main TCP along its approach (-y)"
+    )
+    pull: float = Field(
+        0.14, ge=0, description="support pulls the harness up by this much (the main then regrasps above the bin wall)"
+    )
+    main_backoff: float = Field(0.10, gt=0, description="main arm backs off along -x by this much")
+    main_below: float = Field(0.10, gt=0, description="main regrasps this far below the support TCP")
+    contact_force: float = Field(
+        3.0, gt=0, description="a guarded approach stops when the main wrist force changes by this much (N)"
+    )
+    search: tuple[float, ...] = Field(
+        (0.0, -0.035, 0.035), min_length=1,
+        description="jaw-axis offsets (m) tried in turn by the guarded approaches",
+    )
+    close_on_contact: bool = Field(
+        True, description="a guarded approach that meets the cable closes there (False: backs out, next offset)"
+    )
+    approach_speed: float = Field(0.1, gt=0, le=1, description="speed scale of the guarded approaches")
+    speed: float = Field(0.5, gt=0, le=1)
+    max_regrasps: int = Field(2, ge=0, description="regrasps per attempt at most")
+    min_width: float = Field(0.002, ge=0, description="a closed gripper narrower than this holds nothing")
+    support_min_width: float = Field(0.0005, ge=0, description="... for the support gripper (sim: ~1 mm held)")
+    main_via: tuple[float, ...] | None = Field((-0.10, 0.25, -2.08, -0.37, -1.30, -2.53),
+                                               description="main-arm joints (rad) near the default hand-over pose:"
+                                               " the local IK starts from here (simulated cell); None: skip")
+    support_via: tuple[float, ...] | None = Field((-0.13, -0.27, -1.28, 1.31, -0.13, 1.59),
+                                                  description="support-arm joints (rad) near its default"
+                                                  " pre-grasp pose (simulated cell); None: skip")
 
 
 def still_wrench(arm: Arm, ft: ForceTorqueSensor, settle: float, window: float) -> tuple[np.ndarray, np.ndarray]:
@@ -80,16 +121,18 @@ def still_wrench(arm: Arm, ft: ForceTorqueSensor, settle: float, window: float) 
 
 def regrasp(
     main: Arm, main_gripper: Gripper, support: Arm, support_gripper: Gripper, ft: ForceTorqueSensor,
-    handover: Sequence[float] = (0.40, -0.25, 0.20), *, support_below: float = 0.12, support_approach: float = 0.14,
-    support_depth: float = 0.09, tip_offset: float = 0.015, main_depth: float = 0.02,
-    pull: float = 0.14, main_backoff: float = 0.10, main_below: float = 0.10, speed: float = 0.5,
-    settle: float = 0.6, window: float = 0.5, metric: str = "mz", min_width: float = 0.002,
-    support_min_width: float = 0.0005, contact_force: float = 3.0, search: Sequence[float] = (0.0, -0.035, 0.035),
-    approach_speed: float = 0.1, close_on_contact: bool = True,
-    end_pose: Pose | None = None, f_max: float = 25.0,
-    main_via: Sequence[float] | None = MAIN_VIA, support_via: Sequence[float] | None = SUPPORT_VIA,
+    cfg: RegraspConfig, *, f_max: float, end_pose: Pose | None = None, tip_offset: float = 0.015,
+    main_depth: float = 0.02, metric: str = "mz",
 ) -> PrimitiveLog:
-    """Dual-arm regrasp; returns a log whose ``ok`` says whether the main gripper holds something new."""
+    """Dual-arm regrasp with the settings of ``cfg``, |F| > ``f_max`` (N) aborting; returns a log whose ``ok`` says
+    whether the main gripper holds something new. ``tip_offset`` (m): where the harness hangs ahead of the main TCP;
+    ``main_depth`` (m): how far past the cable the main's TCP goes; ``metric``: the torque test (module docstring)."""
+    handover, support_below, support_approach = cfg.handover, cfg.support_below, cfg.support_approach
+    support_depth, pull, main_backoff, main_below = cfg.support_depth, cfg.pull, cfg.main_backoff, cfg.main_below
+    speed, settle, window = cfg.speed, cfg.torque_settle, cfg.torque_window
+    min_width, support_min_width, contact_force = cfg.min_width, cfg.support_min_width, cfg.contact_force
+    search, approach_speed, close_on_contact = cfg.search, cfg.approach_speed, cfg.close_on_contact
+    main_via, support_via = cfg.main_via, cfg.support_via
     params = {"handover": [float(x) for x in handover], "support_below": support_below, "pull": pull,
               "main_backoff": main_backoff, "main_below": main_below, "metric": metric, "speed": speed,
               "contact_force": contact_force, "search": [float(x) for x in search], "approach_speed": approach_speed,

@@ -9,18 +9,28 @@ from __future__ import annotations
 
 import math
 
+from pydantic import Field
+
+from harnesspick.config_io import ConfigModel
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor
 from harnesspick.primitives.guards import ForceGuard
 from harnesspick.primitives.pick import PrimitiveLog
 from harnesspick.primitives.swing import swing
 
-THETA5_HAT = 5 * math.pi / 12
-OMEGA_HAT = math.pi
+
+class SpinConfig(ConfigModel):
+    """The two-way J5 spin Swing((0, 0, theta5_hat), omega_hat, 2) before every transport."""
+
+    enabled: bool = True
+    theta5: float = Field(5 * math.pi / 12, ge=0, description="theta5_hat: +-75 deg = the original 150 deg sweep")
+    omega: float = Field(math.pi, gt=0, description="omega_hat (rad/s)")
+    n: int = Field(2, ge=1, description="strokes: +theta5_hat, then -theta5_hat, then back")
 
 
 def spin(
-    arm: Arm, ft: ForceTorqueSensor, theta5: float = THETA5_HAT, omega: float = OMEGA_HAT, n: int = 2,
-    guard: ForceGuard | None = None,
+    arm: Arm, ft: ForceTorqueSensor, cfg: SpinConfig, *, guard: ForceGuard | None = None, f_max: float | None = None,
 ) -> PrimitiveLog:
-    """Swing((0, 0, theta5), omega, n) with alternating strokes, back to the start joints at the end."""
-    return swing(arm, ft, (0.0, 0.0, theta5), omega, n, bilateral=True, guard=guard, name="spin")
+    """Swing((0, 0, cfg.theta5), cfg.omega, cfg.n) with alternating strokes, back to the start joints at the end;
+    watched by ``guard``, else by a guard on ``f_max`` (N) only."""
+    return swing(arm, ft, (0.0, 0.0, cfg.theta5), cfg.omega, cfg.n, bilateral=True, guard=guard, name="spin",
+                 f_max=f_max)

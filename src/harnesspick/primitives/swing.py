@@ -20,13 +20,30 @@ Semantics (documented choices):
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
 
 import numpy as np
+from pydantic import Field
 
+from harnesspick.config_io import ConfigModel
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, MotionResult
 from harnesspick.primitives.guards import ForceGuard
 from harnesspick.primitives.pick import PrimitiveLog
+
+Vec3 = tuple[float, float, float]
+
+
+class SwingConfig(ConfigModel):
+    """Swing a = (theta3, theta4, theta5, omega, n) on the main arm's wrist joints J3 (yaw), J4 (pitch), J5 (roll)."""
+
+    theta0: Vec3 = Field((math.pi / 4, math.pi / 3, math.pi / 3), description="initial (theta3, theta4, theta5)")
+    delta_theta: float = Field(math.pi / 18, ge=0, description="added to every |theta_i| after a failed transport")
+    theta_max: Vec3 = Field((math.pi / 2, 1.4, math.pi / 2), description="cap on |theta_i| while tuning")
+    omega: float = Field(math.pi / 2, gt=0, description="peak joint speed of the swing (rad/s)")
+    n: int = Field(2, ge=1, description="repeats (out and back each)")
+    bilateral: bool = Field(False, description="alternate the stroke direction (+theta, -theta, ...)")
+
 
 WRIST = (3, 4, 5)
 LIMIT_MARGIN = 0.02  # rad kept from the joint limits
@@ -121,18 +138,24 @@ def swing(
     bilateral: bool = False,
     guard: ForceGuard | None = None,
     name: str = "swing",
+    *,
+    f_max: float | None = None,
 ) -> PrimitiveLog:
     """Swing the wrist (J3, J4, J5) by ``theta`` (rad) at peak joint speed ``omega`` (rad/s), ``n`` strokes.
 
-    A ``guard`` (default: F_max only) watches every stroke; on a safety trip the swing stops and the log says
-    so (the caller opens the gripper). The log's params hold the commanded and the clamped values.
+    A ``guard`` (else one on ``f_max`` (N) only: give one of the two) watches every stroke; on a safety trip the swing
+    stops and the log says so (the caller opens the gripper). The log's params hold the commanded and the clamped
+    values.
     """
     theta = [float(x) for x in theta]
     if len(theta) != 3:
         raise ValueError("theta must be (theta3, theta4, theta5)")
     if n < 1:
         raise ValueError("n must be >= 1")
-    guard = guard or ForceGuard(ft)
+    if guard is None:
+        if f_max is None:
+            raise ValueError("swing needs a guard or f_max (N)")
+        guard = ForceGuard(ft, None, f_max)
     guard.begin(None)
     guard.f_stop = None  # a swing is never stopped by F_stop, only by safety
     q0 = np.asarray(arm.joint_positions(), float)

@@ -24,6 +24,7 @@ from typing import Literal
 import numpy as np
 from scipy.ndimage import median_filter as _nd_median
 
+from harnesspick.devices.errors import InputError
 from harnesspick.devices.interfaces import ForceTorqueSensor, WrenchSample
 
 log = logging.getLogger(__name__)
@@ -38,7 +39,7 @@ MEDIAN_WINDOW_DEFAULT = 11
 NanPolicy = Literal["raise", "omit"]
 
 
-class InvalidForceError(ValueError):
+class InvalidForceError(InputError):
     """Force data containing NaN/inf (or of the wrong shape) where a force is needed."""
 
 

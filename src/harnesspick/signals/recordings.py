@@ -22,6 +22,7 @@ from typing import Literal
 import numpy as np
 
 from harnesspick.devices.dynpick import DynPickCalibration, load_zero_file
+from harnesspick.devices.errors import InputError
 from harnesspick.devices.interfaces import WrenchSample
 
 ZeroSpec = Literal["auto", "reset"] | str | Path | Sequence[float] | np.ndarray
@@ -30,7 +31,7 @@ DEFAULT_MAX_GAP_MS = 2000.0
 """Largest step between consecutive rows of one stream; a later row further away starts another stream."""
 
 
-class RecordingFormatError(ValueError):
+class RecordingFormatError(InputError):
     """A recording file that does not have the expected format."""
 
 

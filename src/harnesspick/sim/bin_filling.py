@@ -32,6 +32,7 @@ import mujoco
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from harnesspick.devices.errors import HarnesspickError
 from harnesspick.sim.bin_store import (
     ShippedBins,
     bin_file_name,
@@ -400,7 +401,7 @@ class _Rejected(Exception):
     pass
 
 
-class BinFillError(RuntimeError):
+class BinFillError(HarnesspickError, RuntimeError):
     """No valid scene after all retries."""
 
 

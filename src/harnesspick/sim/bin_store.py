@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from harnesspick.devices.errors import InputError
+
 log = logging.getLogger(__name__)
 
 STORE_DIR = Path(__file__).resolve().parent.parent / "bins"
@@ -157,7 +159,7 @@ def read_bin_file(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
         parts = np.split(flat, np.cumsum(sizes)[:-1]) if sizes else []
         qpos = {name: q.copy() for (name, _), q in zip(meta["joints"], parts, strict=True)}
     except Exception as e:  # zip, JSON or shape errors of a damaged file: one clear error type
-        raise ValueError(f"unreadable bin file {path}: {e}") from e
+        raise InputError(f"unreadable bin file {path}: {e}") from e
     if not np.isfinite(flat).all():
-        raise ValueError(f"bin file {path} has non-finite joint positions")
+        raise InputError(f"bin file {path} has non-finite joint positions")
     return meta, qpos

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from harnesspick.devices.errors import HarnesspickError
+
 log = logging.getLogger(__name__)
 mujoco_log = logging.getLogger("harnesspick.mujoco")
 
@@ -40,7 +42,7 @@ def body_speeds(model: mujoco.MjModel, data: mujoco.MjData, bodies: np.ndarray |
     return np.linalg.norm(v + np.cross(w, r), axis=1)
 
 
-class SimulationDiverged(RuntimeError):
+class SimulationDiverged(HarnesspickError, RuntimeError):
     """The solver produced NaN/Inf or an implausible state; the simulation must not silently continue."""
 
 
