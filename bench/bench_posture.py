@@ -25,8 +25,9 @@ import harnesspick  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
 from harnesspick.policy.config import PolicyConfig
 from harnesspick.primitives.regrasp import TOOL_DOWN
 from harnesspick.primitives.swing import _stroke_clearance, wrist_targets
-from harnesspick.sim.robot import ControlConfig, _ArmIK, _quat_to_rot, named_poses
-from harnesspick.sim.robot_model import RobotConfig, arm_limits, robot_only_model
+from harnesspick.sim.arm_ik import _ArmIK, _quat_to_rot
+from harnesspick.sim.control_config import ControlConfig
+from harnesspick.sim.robot_model import RobotConfig, arm_limits, named_poses, robot_only_model
 from harnesspick.sim.self_collision import HandClearance
 
 

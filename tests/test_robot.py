@@ -432,7 +432,7 @@ def test_one_large_ik_step_does_not_slow_the_whole_cartesian_line():
     and the tool-distance limit, spread evenly over the waypoints, still holds on every segment."""
     from scipy.interpolate import CubicSpline
 
-    from harnesspick.sim.robot import _Path, _plan_profile
+    from harnesspick.sim.joint_motion import _Path, _plan_profile
 
     steps = np.full(30, 0.03)
     steps[20] = 0.12

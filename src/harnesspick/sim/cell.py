@@ -22,12 +22,13 @@ from harnesspick.config_io import load_config_file
 from harnesspick.devices.gravity import GravityCompensatedSensor
 from harnesspick.sim.bin_filling import FillConfig, SettledBin, add_harnesses, fill_bin, harness_qpos, reload_bin
 from harnesspick.sim.camera import SimDepthCamera, add_camera
+from harnesspick.sim.control_config import ControlConfig
 from harnesspick.sim.engine import Simulation
 from harnesspick.sim.ft_sensor import FTSensorConfig, SimForceTorqueSensor
 from harnesspick.sim.ground_truth import GroundTruth
 from harnesspick.sim.harness import HarnessSpec, get_harness_spec
 from harnesspick.sim.layout import CellLayout, add_bin, physics_options
-from harnesspick.sim.robot import ControlConfig, SimRobot
+from harnesspick.sim.robot import SimRobot
 from harnesspick.sim.robot_model import FINGER_JOINTS, RobotConfig, add_robot
 
 # Arms out of the camera's view and above the bin rim, tool pointing down (IK: right TCP at

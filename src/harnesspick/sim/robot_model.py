@@ -51,7 +51,7 @@ ARM_CONTACT_BIT = 16
 """Left-arm contype | this and right-arm conaffinity | this: the two arms collide, neither with itself."""
 HELD_CONAFFINITY = 1 | ENV_CONTYPE
 """Collision bits of a cable link while a grasp constraint holds it: it still touches harnesses and the
-environment, but no robot geometry (the constraint stands for the pads' grip; see ``robot.SimGripper``)."""
+environment, but no robot geometry (the constraint stands for the pads' grip; see ``gripper.SimGripper``)."""
 
 ARM_PREFIX = {"left": "LARM", "right": "RARM"}
 HAND_BODY = {"left": "LHAND", "right": "RHAND"}
@@ -114,6 +114,24 @@ ORIGINAL_INIT_DEG = {"right": (-10.0, -25.7, -127.5, 0.0, 0.0, 0.0), "left": (23
 def mirror_pose(left: tuple[float, ...]) -> tuple[float, ...]:
     """Right-arm joint vector of a left-arm SRDF pose (negate J0, J3, J5)."""
     return (-left[0], left[1], left[2], -left[3], left[4], -left[5])
+
+
+def named_poses() -> dict[str, dict[str, np.ndarray]]:
+    """Named joint vectors (rad) per group ("chest", "left", "right"): SRDF poses and the original cell's home."""
+    out = {}
+    for name, left in (
+        ("init_rtm", INIT_RTM_LEFT),
+        ("init_rtm_factory", INIT_RTM_FACTORY_LEFT),
+        ("offpose", OFFPOSE_LEFT),
+    ):
+        right = mirror_pose(left) if name != "init_rtm_factory" else left
+        out[name] = {"chest": np.zeros(1), "left": np.array(left), "right": np.array(right)}
+    out["original_home"] = {
+        "chest": np.zeros(1),
+        "left": np.radians(ORIGINAL_INIT_DEG["left"]),
+        "right": np.radians(ORIGINAL_INIT_DEG["right"]),
+    }
+    return out
 
 
 # Tool-frame orientation relative to *ARM_JOINT5_Link: rotation about y by -90 deg (z_tool = -x_J5).
@@ -355,7 +373,7 @@ def _add_hand(parent: mujoco.MjsBody, side: str, cfg: RobotConfig, spec: mujoco.
         # a 2 g cable link at a 4 ms time constant diverged at dt = 2 ms; 10 ms is stable (5 x dt).
         g.solref = [0.01, 1.0]
         g.priority = 1  # pad friction/condim win over anything they touch
-    # The friction-limited grasp constraint (see robot.SimGripper): a weld from the hand to whichever cable link the
+    # The friction-limited grasp constraint (see gripper.SimGripper): a weld from the hand to whichever cable link the
     # jaws pinch, inactive until a grasp; its target body is set at grasp time.
     weld = spec.add_equality()
     weld.name = GRASP_WELD[side]
