@@ -7,14 +7,11 @@ import numpy as np
 import pytest
 
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose
+from harnesspick.sim.collision_bits import ARM_CONTACT_BIT, HELD_CONTYPE, ROBOT_CONAFFINITY, ROBOT_CONTYPE
 from harnesspick.sim.engine import Simulation
 from harnesspick.sim.ft_sensor import FTSensorConfig, SimForceTorqueSensor
 from harnesspick.sim.robot import SimRobot
 from harnesspick.sim.robot_model import (
-    ARM_CONTACT_BIT,
-    HELD_CONTYPE,
-    ROBOT_CONAFFINITY,
-    ROBOT_CONTYPE,
     RobotConfig,
     init_rtm_qpos,
     robot_only_model,

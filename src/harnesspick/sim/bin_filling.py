@@ -41,9 +41,10 @@ from harnesspick.sim.bin_store import (
     write_bin_file,
 )
 from harnesspick.sim.bin_store import cache_dir as bin_cache_dir
+from harnesspick.sim.collision_bits import ENV_CONAFFINITY, ENV_CONTYPE
 from harnesspick.sim.engine import Simulation, SimulationDiverged, body_speeds
 from harnesspick.sim.harness import HarnessSpec, add_harness, harness_body_ids
-from harnesspick.sim.layout import ENV_CONAFFINITY, ENV_CONTYPE, CellLayout, add_bin, physics_options, set_drop_walls
+from harnesspick.sim.layout import CellLayout, add_bin, physics_options, set_drop_walls
 
 log = logging.getLogger(__name__)
 

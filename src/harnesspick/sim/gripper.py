@@ -2,7 +2,7 @@
 
 Widths in m (the opening between the pads), forces in N, times in s. A pinched cable link is held by a
 friction-limited weld from the hand to the link (see the comment on the grasp constraint in the class); while it
-holds, the link gets the held-link collision bits (``HELD_CONTYPE`` / ``HELD_CONAFFINITY``).
+holds, the link gets the held-link collision bits of :mod:`harnesspick.sim.collision_bits`.
 """
 
 from __future__ import annotations
@@ -11,17 +11,10 @@ import mujoco
 import numpy as np
 
 from harnesspick.devices.interfaces import ArmSide
+from harnesspick.sim.collision_bits import HELD_CONAFFINITY, HELD_CONTYPE
 from harnesspick.sim.control_config import ControlConfig
 from harnesspick.sim.engine import Simulation
-from harnesspick.sim.robot_model import (
-    FINGER_JOINTS,
-    GRASP_WELD,
-    GRIPPER_ACTUATOR,
-    HAND_BODY,
-    HELD_CONAFFINITY,
-    HELD_CONTYPE,
-    RobotConfig,
-)
+from harnesspick.sim.robot_model import FINGER_JOINTS, GRASP_WELD, GRIPPER_ACTUATOR, HAND_BODY, RobotConfig
 
 
 class SimGripper:

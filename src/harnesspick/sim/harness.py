@@ -27,10 +27,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from harnesspick.config_io import read_mapping, validate_mapping
-
-# Collision bits, project-wide: harness 1, environment 2, robot 4.
-HARNESS_CONTYPE = 1
-HARNESS_CONAFFINITY = 1
+from harnesspick.sim.collision_bits import HARNESS_CONAFFINITY, HARNESS_CONTYPE
 
 
 class CableSpec(BaseModel):

@@ -11,8 +11,7 @@ import mujoco
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-ENV_CONTYPE = 2
-ENV_CONAFFINITY = 1
+from harnesspick.sim.collision_bits import ENV_CONAFFINITY, ENV_CONTYPE
 
 
 class BinConfig(BaseModel):

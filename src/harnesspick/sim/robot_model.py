@@ -23,14 +23,9 @@ What is modelled:
 Tool frame convention (TCP and F/T site alike): z = approach (= -x of ``*ARM_JOINT5_Link``, the roll axis),
 y = the jaw closing axis (= +y of ``*ARM_JOINT5_Link``), x = y × z (= +z of ``*ARM_JOINT5_Link``).
 
-Collision bits (project-wide): harness contype 1 / conaffinity 1; environment 2 / 1; robot 4 / 3. So the robot
-touches harnesses and the environment but never itself; a link held by a grasp constraint gets 8 / 3 (touches
-harnesses and the environment, not the robot). The two arms touch each other: left-arm geoms add bit 16 to their
-contype, right-arm geoms to their conaffinity (``ARM_CONTACT_BIT``), so a hand-over that brings the hands together
-pushes them apart physically (and shows on the right wrist sensor) instead of passing through; an arm still never
-collides with itself or the chest in the physics (the IK's self-collision limit, ``sim.self_collision``, keeps
-those apart). The pedestal is static, so it makes no contacts with
-the (static) floor.
+Collision bits: robot 4 / 3, the left arm's contype and the right arm's conaffinity with ``ARM_CONTACT_BIT`` added
+(the arms touch each other, never themselves); the table of what collides with what is in
+:mod:`harnesspick.sim.collision_bits`. The pedestal is static, so it makes no contacts with the (static) floor.
 """
 
 from __future__ import annotations
@@ -42,16 +37,13 @@ import mujoco
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-ROBOT_CONTYPE = 4
-ROBOT_CONAFFINITY = 3
-ENV_CONTYPE = 2
-ENV_CONAFFINITY = 1
-HELD_CONTYPE = 8
-ARM_CONTACT_BIT = 16
-"""Left-arm contype | this and right-arm conaffinity | this: the two arms collide, neither with itself."""
-HELD_CONAFFINITY = 1 | ENV_CONTYPE
-"""Collision bits of a cable link while a grasp constraint holds it: it still touches harnesses and the
-environment, but no robot geometry (the constraint stands for the pads' grip; see ``gripper.SimGripper``)."""
+from harnesspick.sim.collision_bits import (
+    ARM_CONTACT_BIT,
+    ENV_CONAFFINITY,
+    ENV_CONTYPE,
+    ROBOT_CONAFFINITY,
+    ROBOT_CONTYPE,
+)
 
 ARM_PREFIX = {"left": "LARM", "right": "RARM"}
 HAND_BODY = {"left": "LHAND", "right": "RHAND"}
