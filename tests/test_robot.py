@@ -7,14 +7,11 @@ import numpy as np
 import pytest
 
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose
+from harnesspick.sim.collision_bits import ARM_CONTACT_BIT, HELD_CONTYPE, ROBOT_CONAFFINITY, ROBOT_CONTYPE
 from harnesspick.sim.engine import Simulation
 from harnesspick.sim.ft_sensor import FTSensorConfig, SimForceTorqueSensor
 from harnesspick.sim.robot import SimRobot
 from harnesspick.sim.robot_model import (
-    ARM_CONTACT_BIT,
-    HELD_CONTYPE,
-    ROBOT_CONAFFINITY,
-    ROBOT_CONTYPE,
     RobotConfig,
     init_rtm_qpos,
     robot_only_model,
@@ -432,7 +429,7 @@ def test_one_large_ik_step_does_not_slow_the_whole_cartesian_line():
     and the tool-distance limit, spread evenly over the waypoints, still holds on every segment."""
     from scipy.interpolate import CubicSpline
 
-    from harnesspick.sim.robot import _Path, _plan_profile
+    from harnesspick.sim.joint_motion import _Path, _plan_profile
 
     steps = np.full(30, 0.03)
     steps[20] = 0.12
