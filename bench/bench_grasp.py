@@ -45,7 +45,8 @@ def main() -> None:
             no_grasp += not res.grasps
             for k, g in enumerate(res.grasps[: a.top]):
                 cell.reset()
-                log = grasp(cell.robot.right, cell.robot.right_gripper, cell.ft, g.pose, safe)
+                log = grasp(cell.robot.right, cell.robot.right_gripper, cell.ft, g.pose, safe,
+                            f_max=cfg.thresholds.f_max)
                 if not log.ok:
                     tally["unreachable"] += 1
                     row.append("u")

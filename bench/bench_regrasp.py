@@ -10,7 +10,7 @@ case and ends with one JSON line: {"regrasp_toward_middle": k, "regrasp_cases": 
                                   [--set support_depth=0.08 --set close_on_contact=false] [--jobs 2]
 
 ``--no-search`` runs the approaches unguarded at one offset (the search disabled), for comparison. ``--set`` overrides
-a keyword argument of ``regrasp`` (a number, true/false, or a comma-separated tuple); ``--jobs`` runs cases in
+a field of the policy's ``RegraspConfig`` (a number, true/false, or a comma-separated tuple); ``--jobs`` runs cases in
 parallel processes (one simulation per core).
 """
 
@@ -26,6 +26,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 from _overrides import parse_override
 
+from harnesspick.policy.config import PolicyConfig
 from harnesspick.primitives.pick import grasp
 from harnesspick.primitives.regrasp import regrasp
 from harnesspick.primitives.transport import lift_monitored
@@ -51,10 +52,12 @@ def run_case(seed: int, link: int, cache: str, search: bool, harness: str = "med
     trunk = [b for b in cell.truth.body_ids[0] if m.body(b).name.startswith("h0_t")]
     out: dict = {"seed": seed, "link": link}
     ft = cell.wrist_ft  # gravity-compensated, as the policy reads it (the lift tilts the hand)
+    cfg = PolicyConfig()
+    f_max = cfg.thresholds.f_max
     g = grasp(cell.robot.right, cell.robot.right_gripper, ft, grasp_pose_on_link(cell, trunk[link]),
-              safe_height(cell))
+              safe_height(cell), f_max=f_max)
     lay = cell.cfg.layout  # the policy's lift pose
-    lift = lift_monitored(cell.robot.right, ft, lay.lift_point[2], None, 25.0, via_height=safe_height(cell),
+    lift = lift_monitored(cell.robot.right, ft, lay.lift_point[2], None, f_max, via_height=safe_height(cell),
                           then=lay.lift_point, tilt=lay.lift_tilt)
     before = held_link(cell, trunk)
     if not (g.ok and lift.ok) or before is None:
@@ -64,7 +67,9 @@ def run_case(seed: int, link: int, cache: str, search: bool, harness: str = "med
     kw = {} if search else {"search": (0.0,), "contact_force": 1e9, "approach_speed": 0.5}
     kw.update(overrides or {})
     t0 = time.perf_counter()
-    log = regrasp(cell.robot.right, cell.robot.right_gripper, cell.robot.left, cell.robot.left_gripper, ft, **kw)
+    rc = type(cfg.regrasp).model_validate({**cfg.regrasp.model_dump(), **kw})  # an unknown field is an error
+    log = regrasp(cell.robot.right, cell.robot.right_gripper, cell.robot.left, cell.robot.left_gripper, ft, rc,
+                  f_max=f_max)
     after = held_link(cell, trunk)
     mid = (len(trunk) - 1) / 2
     moved = after is not None and abs(after - mid) <= abs(before - mid) - 2
@@ -82,7 +87,7 @@ def main() -> None:
     ap.add_argument("--no-search", action="store_true", help="unguarded approaches at one offset")
     ap.add_argument("--harness", default="medium", help="harness preset (medium, long) or file")
     ap.add_argument("--set", dest="overrides", type=parse_override, action="append", default=[],
-                    metavar="KEY=VALUE", help="override a regrasp() keyword argument")
+                    metavar="KEY=VALUE", help="override a RegraspConfig field")
     ap.add_argument("--jobs", type=int, default=1, help="parallel processes")
     a = ap.parse_args()
     overrides = dict(a.overrides)

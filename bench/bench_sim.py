@@ -25,13 +25,17 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from harnesspick.experiments.demo import grasp_first_fge  # noqa: E402
-from harnesspick.primitives.pick import lift  # noqa: E402
+from harnesspick.policy.closed_loop import lift_to_pose  # noqa: E402
+from harnesspick.policy.config import PolicyConfig  # noqa: E402
 from harnesspick.sim.bin_filling import fill_bin  # noqa: E402
 from harnesspick.sim.cell import CellConfig, SimCell  # noqa: E402
 from harnesspick.sim.harness import get_harness_spec  # noqa: E402
 
 _TIMERS = {"step": "mjTIMER_STEP", "collision": "mjTIMER_POS_COLLISION", "constraint_make": "mjTIMER_POS_MAKE",
            "solver": "mjTIMER_CONSTRAINT"}
+_CFG = PolicyConfig()
+UNSTOPPED = _CFG.model_copy(update={"thresholds": _CFG.thresholds.model_copy(update={"f_max": float("inf")})})
+"""The policy's lift, neither stopped by F_stop nor aborted by F_max: the bench measures the physics of any pull."""
 TARGET_RTF = {"medium": 1.0, "long": 2.0}  # issue 2: real-time factor targets while manipulating
 
 
@@ -60,7 +64,7 @@ def manipulate(cell: SimCell) -> dict:
         raise SystemExit(f"the grasp at {at} closed on no harness: no RTF to measure")
     t_sim, t_wall = cell.sim.time, time.perf_counter()
     timers0 = _timers(cell.sim.data)
-    lift(arm, ft, cell.cfg.layout.lift_point, f_stop=1e9, tilt=cell.cfg.layout.lift_tilt)
+    lift_to_pose(arm, ft, UNSTOPPED, f_stop=None)
     t_lift_sim, t_lift_wall = cell.sim.time - t_sim, time.perf_counter() - t_wall
     q0 = arm.joint_positions()
     amp = np.zeros(6)

@@ -322,7 +322,7 @@ def test_swing_clamps_to_limits_and_speed_and_logs_it():
     w = World({})
     arm = FakeArm(w, "right", True)
     arm.q = np.array([0.0, -0.5, -1.5, 2.5, 1.0, 0.0])  # J3 near its upper limit 2.8
-    log = swing(arm, FakeFT(w), (math.pi / 4, math.pi / 3, 3.0), omega=50.0, n=2)
+    log = swing(arm, FakeFT(w), (math.pi / 4, math.pi / 3, 3.0), omega=50.0, n=2, f_max=25.0)
     assert log.ok
     clamps = " ".join(log.params["clamps"])
     assert "J3" in clamps and "flipped" in clamps  # +45 deg would pass 2.8, -45 deg fits

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from harnesspick.devices.interfaces import WrenchSample
+from harnesspick.primitives.guards import ForceGuard
 from harnesspick.signals.force import (
     FlatTestConfig,
-    FzMonitor,
     FzStream,
     InvalidForceError,
     first_crossing,
@@ -293,7 +293,7 @@ def test_nan_is_never_below_threshold():
     with pytest.raises(InvalidForceError, match="non-finite"):
         median_filter(f)
     with pytest.raises(InvalidForceError):
-        threshold_report(t, f)
+        threshold_report(t, f, 3.0, 1.0)
     with pytest.raises(InvalidForceError):
         gradient(f, t)
     with pytest.raises(InvalidForceError, match="tare window"):
@@ -373,33 +373,46 @@ def test_fz_stream_never_duplicates_with_inclusive_read_since():
     np.testing.assert_allclose(stream.fz, [1.0, 2.0, 3.0])
 
 
-def test_fz_monitor_stops_on_first_sample_over_f_stop():
-    s = _ScriptedSensor([0.2] * 20 + [1.0, 2.0, 3.1, 3.5, 2.0])
+def test_force_guard_stops_on_the_first_sample_over_f_stop():
+    """A sensor faster than the control loop delivers several samples per call: the guard examines each, in order,
+    and reports the first one over F_stop (not only the newest)."""
+    s = _ScriptedSensor([0.0] * 20 + [0.8, 1.8, 2.9, 3.3, 1.8])
     s.advance(20)
-    mon = FzMonitor(s, f_stop=2.5)
-    mon.begin()
+    guard = ForceGuard(s, 2.5, 25.0).begin()
     s.advance(1)
-    assert not mon()
+    assert not guard()
     s.advance(3)  # two samples past F_stop arrive within one control period: the first one is reported
-    assert mon()
-    assert mon.crossing is not None and mon.crossing.value == pytest.approx(2.9)
-    assert "F_stop" in mon.reason
+    assert guard() and guard.stopped and not guard.safety
+    assert guard.crossing is not None and guard.crossing.fz == pytest.approx(2.9)
+    assert "F_stop" in guard.reason and guard.peak_fz == pytest.approx(2.9)
 
 
-def test_fz_monitor_fail_safe_on_nan_and_sensor_errors():
+def test_force_guard_examines_the_sample_current_at_the_start_once():
+    s = _ScriptedSensor([0.0] * 20 + [3.5])
+    s.advance(21)  # the newest sample is already over F_stop when the motion starts
+    guard = ForceGuard(s, 3.0, 25.0).begin()
+    assert guard() and guard.crossing.t == s.samples[20].t
+
+
+def test_force_guard_fail_safe_on_nan_f_max_and_sensor_errors():
     s = _ScriptedSensor([0.0] * 20 + [np.nan])
     s.advance(20)
-    mon = FzMonitor(s, f_stop=3.0)
-    mon.begin()
+    guard = ForceGuard(s, 3.0, 25.0).begin()
     s.advance(1)
-    assert mon() and "non-finite" in mon.reason
+    assert guard() and guard.safety and "non-finite" in guard.reason
+
+    s = _ScriptedSensor([0.0] * 20 + [30.0])
+    s.advance(20)
+    guard = ForceGuard(s, None, 25.0).begin()
+    s.advance(1)
+    assert guard() and guard.safety and "F_max" in guard.reason
 
     class Broken(_ScriptedSensor):
         def read_since(self, t):
             raise RuntimeError("sensor unplugged")
 
-    b = Broken([0.0] * 20)
+    b = Broken([0.0] * 21)
     b.advance(20)
-    mon = FzMonitor(b, f_stop=3.0)
-    mon.begin(tare=False)
-    assert mon() and "sensor unplugged" in mon.reason
+    guard = ForceGuard(b, 3.0, 25.0).begin()
+    b.advance(1)  # a new sample: the guard reads it, and the sensor fails
+    assert guard() and guard.safety and "sensor unplugged" in guard.reason

@@ -11,11 +11,12 @@ import pytest
 
 from harnesspick.devices.interfaces import Pose
 from harnesspick.experiments.attempt import read_records, run_attempts
-from harnesspick.policy.config import CellPoses
-from harnesspick.primitives.pick import grasp, lift
+from harnesspick.policy.config import CellPoses, RegraspConfig, ThresholdConfig
+from harnesspick.primitives.orientation import tilt_forward
+from harnesspick.primitives.pick import grasp
 from harnesspick.primitives.regrasp import regrasp, tool_frame
 from harnesspick.primitives.swing import WRIST, swing
-from harnesspick.primitives.transport import lift_monitored
+from harnesspick.primitives.transport import lift_monitored, monitored_move
 from harnesspick.sim.bin_filling import shipped_seeds
 from harnesspick.sim.cell import SimCell
 from harnesspick.sim.harness import get_harness_spec
@@ -28,6 +29,7 @@ def cache(tmp_path_factory):
 
 
 LIFT = (*CellPoses().lift_xy, CellPoses().lift_height)
+F_MAX = ThresholdConfig().f_max
 TILT = CellPoses().lift_tilt
 TOOL_DOWN_Y = tool_frame((0, 0, -1), (0, 1, 0))
 
@@ -69,12 +71,13 @@ def test_swing_reaches_its_angles_within_the_speed_limits_and_logs_clamps(cache)
     cell = SimCell.create("medium", n=1, seed=0, cache_dir=cache)
     arm = cell.robot.right
     assert arm.move_tool(Pose(np.array([LIFT[0] - 0.02, LIFT[1], 0.02]), TOOL_DOWN_Y)).completed
-    res = lift(arm, cell.wrist_ft, LIFT, f_stop=1e9, tilt=TILT)
+    res = monitored_move(arm, cell.wrist_ft, LIFT, None, F_MAX, 0.25, name="lift",
+                         quaternion=tilt_forward(arm.tool_pose().quaternion, TILT))
     assert res.ok, res.message
     speeds: list[np.ndarray] = []
     cell.sim.add_hook(0.01, lambda: speeds.append(np.abs(arm.joint_velocities())))
     omega = math.pi / 2
-    log = swing(arm, cell.wrist_ft, (math.pi / 4, math.pi / 3, math.pi / 3), omega, 2)
+    log = swing(arm, cell.wrist_ft, (math.pi / 4, math.pi / 3, math.pi / 3), omega, 2, f_max=F_MAX)
     assert log.ok, log.message
     assert len(log.motions) == 4 and all(m.completed for m in log.motions)
     for m, tgt in zip(log.motions, log.params["targets_j345"], strict=True):
@@ -88,7 +91,7 @@ def test_swing_reaches_its_angles_within_the_speed_limits_and_logs_clamps(cache)
     assert np.all(peak <= arm.velocity_limits() * 1.02)
     # at this pose +theta3/+theta4 would pass the limits: the directions are flipped and that is logged
     assert any("flipped" in c for c in log.params["clamps"])
-    fast = swing(arm, cell.wrist_ft, (0.0, 0.0, math.pi / 3), 50.0, 1)
+    fast = swing(arm, cell.wrist_ft, (0.0, 0.0, math.pi / 3), 50.0, 1, f_max=F_MAX)
     assert any("omega" in c and "clamped" in c for c in fast.params["clamps"])
     assert max(fast.params["omega_achieved"]) <= arm.velocity_limits()[5]
     cell.close()
@@ -125,9 +128,9 @@ def test_regrasp_moves_the_grasp_toward_the_middle_of_the_harness(cache, harness
     trunk = _trunk(cell)
     ft = cell.wrist_ft
     g = grasp(cell.robot.right, cell.robot.right_gripper, ft, grasp_pose_on_link(cell, trunk[link]),
-              safe_height(cell))
+              safe_height(cell), f_max=F_MAX)
     assert g.ok and cell.held("right") == [0]
-    up = lift_monitored(cell.robot.right, ft, LIFT[2], None, 25.0, via_height=safe_height(cell), then=LIFT,
+    up = lift_monitored(cell.robot.right, ft, LIFT[2], None, F_MAX, via_height=safe_height(cell), then=LIFT,
                         tilt=TILT)
     assert up.ok, up.message
 
@@ -142,7 +145,8 @@ def test_regrasp_moves_the_grasp_toward_the_middle_of_the_harness(cache, harness
 
     before = index_held()
     mid = (len(trunk) - 1) / 2
-    log = regrasp(cell.robot.right, cell.robot.right_gripper, cell.robot.left, cell.robot.left_gripper, ft)
+    log = regrasp(cell.robot.right, cell.robot.right_gripper, cell.robot.left, cell.robot.left_gripper, ft,
+                  RegraspConfig(), f_max=F_MAX)
     assert log.ok, log.params["steps"]
     after = index_held()
     assert abs(after - mid) < abs(before - mid) - 2, (before, after)
@@ -384,7 +388,7 @@ def test_a_grasp_whose_straight_approach_leaves_the_reach_is_approached_in_joint
     line = arm.move_tool(above, linear=True)
     assert not line.completed and "IK failed" in line.reason  # the situation this test is about
     cell.reset()
-    log = grasp(arm, cell.robot.right_gripper, cell.wrist_ft, g, safe_height=safe)
+    log = grasp(arm, cell.robot.right_gripper, cell.wrist_ft, g, safe_height=safe, f_max=F_MAX)
     assert log.ok, log.message
     assert log.params["approach"] == "joint"
     tip = np.asarray(arm.tool_pose().position)

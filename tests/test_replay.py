@@ -16,7 +16,7 @@ from harnesspick.devices.replay import (
     ReplayFormatError,
 )
 from harnesspick.perception.depth_import import nominal_topdown_calibration
-from harnesspick.signals.force import FzMonitor
+from harnesspick.primitives.guards import ForceGuard
 from harnesspick.signals.recordings import load_recording
 
 FORCE_DIR = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real" / "force"
@@ -116,8 +116,9 @@ def test_lift_on_a_real_recording_stops_within_one_control_period_of_f_stop():
     t_lift = 1.0
     cell = ReplayCell(att, t0=t_lift)
     arm, sensor = cell.arms["right"], cell.force_sensor
-    mon = FzMonitor(sensor, f_stop=3.0, tare_window_s=1.0)
-    mon.begin()
+    assert sensor.tare_window_s == 1.0
+    sensor.tare()
+    mon = ForceGuard(sensor, 3.0, np.inf).begin()
     q0 = arm.joint_positions()
     target = q0 + np.array([0.0, 0.3, -0.3, 0.0, 0.0, 0.0])
     res = arm.move_joints(target, monitor=mon, duration=5.0)
@@ -132,7 +133,7 @@ def test_lift_on_a_real_recording_stops_within_one_control_period_of_f_stop():
     assert res.stopped_by_monitor and not res.completed
     t_stop = t_lift + res.duration
     assert t_cross - 1e-9 <= t_stop <= t_cross + arm.control_period_s + 1e-9
-    assert mon.crossing is not None and mon.crossing.t == pytest.approx(t_cross)
+    assert mon.stopped and mon.crossing is not None and mon.crossing.t == pytest.approx(t_cross)
     # the arm stopped part-way, on the straight line to the target
     frac = res.duration / 5.0
     np.testing.assert_allclose(res.final_joints, q0 + frac * (target - q0), atol=1e-9)
@@ -143,8 +144,8 @@ def test_lift_on_a_real_recording_stops_within_one_control_period_of_f_stop():
 
 def test_motion_past_the_end_of_the_recording_stops_on_stale_data():
     cell = ReplayCell(_synthetic_attempt(np.full(40, 0.1)), t0=1.0)  # 2 s of data
-    mon = FzMonitor(cell.force_sensor, f_stop=3.0)
-    mon.begin()
+    cell.force_sensor.tare()
+    mon = ForceGuard(cell.force_sensor, 3.0, np.inf).begin()
     res = cell.arms["right"].move_joints(cell.arms["right"].joint_positions() + 0.2, duration=3.0, monitor=mon)
     assert res.stopped_by_monitor
     assert "StaleDataError" in mon.reason

@@ -9,8 +9,9 @@ import pytest
 from harnesspick.devices.gravity import GRAVITY, compensate
 from harnesspick.devices.interfaces import Pose, WrenchSample
 from harnesspick.experiments.demo import grasp_first_fge
+from harnesspick.policy.closed_loop import lift_to_pose
 from harnesspick.policy.config import PolicyConfig
-from harnesspick.primitives.pick import grasp, lift
+from harnesspick.primitives.pick import grasp
 from harnesspick.primitives.transport import monitored_move
 from harnesspick.sim.bin_filling import SettledBin
 from harnesspick.sim.cell import CellConfig, SimCell
@@ -51,7 +52,8 @@ def _ring_lying_in_the_bin(cfg: CellConfig | None = None) -> SimCell:
 def _grasp_middle(cell: SimCell) -> Pose:
     trunk = [b for b in cell.truth.body_ids[0] if cell.sim.model.body(b).name.startswith("h0_t")]
     pose = grasp_pose_on_link(cell, trunk[len(trunk) // 2])  # the ring's far side from its two ends
-    log = grasp(cell.robot.right, cell.robot.right_gripper, cell.wrist_ft, pose, safe_height(cell))
+    log = grasp(cell.robot.right, cell.robot.right_gripper, cell.wrist_ft, pose, safe_height(cell),
+                f_max=PolicyConfig().thresholds.f_max)
     assert log.ok, log.message
     assert cell.held("right") == [0]
     return pose
@@ -61,7 +63,7 @@ def _hang_a_harness_still(cfg: CellConfig) -> SimCell:
     """The ring grasped at its middle, lifted to the lift point and hanging still, clear of everything."""
     cell = _ring_lying_in_the_bin(cfg)
     _grasp_middle(cell)
-    lg = lift(cell.robot.right, cell.wrist_ft, cell.cfg.layout.lift_point, f_stop=1e9, tilt=cell.cfg.layout.lift_tilt)
+    lg = lift_to_pose(cell.robot.right, cell.wrist_ft, PolicyConfig(), f_stop=None)  # the policy's lift, unstopped
     assert lg.ok and lg.motions[-1].completed, lg.message
     # 0.55 m above the main bin floor, grasped in the middle, the ring hangs free as two 0.37 m strands. The hand is
     # tilted 55 deg there, so this is read through the gravity compensation (devices.gravity).
@@ -149,14 +151,13 @@ def test_lifting_in_a_15_harness_bin_is_felt_and_drags_neighbours(cache):
         dragged.append(lift_probe(CellConfig().layout, sb).entangled)
         cell = SimCell(sb, CellConfig())
         try:
-            grasp_first_fge(cell, max_candidates=PolicyConfig().loop.max_grasp_candidates)
+            grasp_first_fge(cell)
         except RuntimeError:
             pass  # no candidate closed on anything: counts as not held
         grasped = cell.held("right")
         if grasped:
             held += 1
-            lay = cell.cfg.layout
-            lg = lift(cell.robot.right, cell.wrist_ft, lay.lift_point, f_stop=1e9, tilt=lay.lift_tilt)
+            lg = lift_to_pose(cell.robot.right, cell.wrist_ft, PolicyConfig(), f_stop=None)
             weight = sum(cell.truth.masses[i] for i in grasped) * G
             above_free.append(max(s.fz for s in lg.forces) > 1.2 * weight)
         cell.close()

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from harnesspick.experiments.demo import grasp_first_fge
+from harnesspick.policy.closed_loop import lift_to_pose
 from harnesspick.policy.config import PolicyConfig
-from harnesspick.primitives.pick import lift
 from harnesspick.sim.cell import SimCell
 
 
@@ -35,9 +35,11 @@ def test_forty_harness_bin_survives_a_fast_swing(tmp_path):
     assert cell.bin.stats["source"] == "shipped"
     b = cell.cfg.layout.main_bin
     floor_w = cell.cfg.layout.to_world(b.center)[2]
-    grasp_first_fge(cell, max_candidates=PolicyConfig().loop.max_grasp_candidates)  # raises if none holds anything
-    assert lift(cell.robot.right, cell.wrist_ft, cell.cfg.layout.lift_point, f_stop=1e9,
-                tilt=cell.cfg.layout.lift_tilt).ok
+    cfg = PolicyConfig()
+    grasp_first_fge(cell, cfg)  # raises if none holds anything
+    # The policy's lift, neither stopped by F_stop nor aborted by F_max: the harness comes up whatever it drags.
+    unlimited = cfg.model_copy(update={"thresholds": cfg.thresholds.model_copy(update={"f_max": np.inf})})
+    assert lift_to_pose(cell.robot.right, cell.wrist_ft, unlimited, f_stop=None).ok
     arm = cell.robot.right
     q0 = arm.joint_positions()
     amp = np.zeros(6)

@@ -25,7 +25,8 @@ def demo_command(
     video: bool = typer.Option(True, help="write a video per attempt (attempt_XXX.mp4)"),
     out: Path = typer.Option(Path("runs/demo"), help="output folder"),
     lift_only: bool = typer.Option(False, help="only FGE, grasp and a force-monitored lift (attempt.json)"),
-    f_stop: float = typer.Option(3.0, help="with --lift-only: stop the lift when Fz exceeds this (N)"),
+    f_stop: float | None = typer.Option(None, help="with --lift-only: stop the lift when Fz exceeds this (N; default:"
+                                        " the policy config's initial F_stop)"),
     cell_file: Path | None = typer.Option(None, "--cell", help="simulated cell config YAML/JSON (as for pick --cell)"),
 ) -> None:
     """Fill a bin (cached after the first run), then pick from it: one closed-loop (Ours-G) attempt, or ``-N``
@@ -43,7 +44,7 @@ def demo_command(
         cell = SimCell.create(harness, n=n, seed=seed, cfg=cell_cfg)
     console.print(f"bin ready ({_bin_source(cell.bin)}); camera backend: {cell.camera.backend}")
     if lift_only:
-        _lift_demo(cell, out, f_stop, t0)
+        _lift_demo(cell, out, f_stop, t0, policy_cfg)
         return
     from harnesspick.experiments.demo import view_and_detect
 
@@ -71,12 +72,12 @@ def _bin_source(sb) -> str:
     return f"poured in {sb.stats['wall_s']:.1f} s and cached"
 
 
-def _lift_demo(cell, out: Path, f_stop: float, t0: float) -> None:
+def _lift_demo(cell, out: Path, f_stop: float | None, t0: float, cfg=None) -> None:
     from harnesspick.experiments.demo import pick_and_lift
 
     with console.status("FGE, grasp and lift..."):
         try:
-            r = pick_and_lift(cell, out, f_stop=f_stop)
+            r = pick_and_lift(cell, out, f_stop=f_stop, cfg=cfg)
         except RuntimeError as e:  # no grasp found or none held: say so, keep the grasp picture
             console.print(f"[red]no pick in this bin:[/red] {e} (see {out}/grasps.png; try another --seed)")
             cell.close()

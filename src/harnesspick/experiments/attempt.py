@@ -45,7 +45,7 @@ import numpy as np
 from harnesspick.policy.closed_loop import AttemptResult, Devices
 from harnesspick.policy.config import PolicyConfig
 from harnesspick.policy.methods import PickingMethod, make_method
-from harnesspick.primitives.pick import PrimitiveLog
+from harnesspick.primitives.base import PrimitiveLog
 from harnesspick.sim.engine import SimulationDiverged
 
 Task = Literal["standard", "emptying", "fresh"]

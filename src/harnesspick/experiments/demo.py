@@ -15,9 +15,8 @@ import numpy as np
 
 from harnesspick.devices.interfaces import Pose
 from harnesspick.perception.fge import HandModel
-from harnesspick.primitives.pick import grasp, lift
-
-EMPTY_WIDTH = 0.001  # jaws closer than this met each other: nothing between them (the cable is 8 mm thick)
+from harnesspick.policy.config import PolicyConfig
+from harnesspick.primitives.pick import grasp
 
 
 @dataclass
@@ -49,22 +48,22 @@ def view_and_detect(cell, png: str | Path | None = None, max_candidates: int = 1
     return result
 
 
-def grasp_first_fge(cell, max_candidates: int = 10, hand: HandModel | None = None, png: str | Path | None = None):
-    """Grasp with the right hand as Lift-G does: the policy's FGE candidates in rank order, the first that closes on
-    something (jaws not met); after a miss the hand opens and backs out above the bin. Returns (grasp, grasp log);
-    raises RuntimeError naming each candidate's failure when none holds anything."""
-    from harnesspick.policy.config import PolicyConfig
-
-    result = view_and_detect(cell, png, max_candidates, hand)
+def grasp_first_fge(cell, cfg: PolicyConfig | None = None, hand: HandModel | None = None,
+                    png: str | Path | None = None):
+    """Grasp with the right hand as Lift-G does: the policy's FGE candidates in rank order (at most
+    ``cfg.loop.max_grasp_candidates``), the first that closes on something (wider than ``cfg.loop.empty_width``);
+    after a miss the hand opens and backs out above the bin. Returns (grasp, grasp log); raises RuntimeError naming
+    each candidate's failure when none holds anything."""
+    cfg = cfg or PolicyConfig()
+    result = view_and_detect(cell, png, cfg.loop.max_grasp_candidates, hand)
     if not result.grasps:
         raise RuntimeError(f"FGE found no grasp: {result.message}")
     arm, gripper = cell.robot.right, cell.robot.right_gripper
-    cfg = PolicyConfig()
     safe = cfg.poses.safe_height
     tried = []
     for g in result.grasps:
         log = grasp(arm, gripper, cell.wrist_ft, g.pose, safe_height=safe, f_max=cfg.thresholds.f_max)
-        if log.ok and gripper.width() > EMPTY_WIDTH:
+        if log.ok and gripper.width() > cfg.loop.empty_width:
             return g, log
         # Unreachable, blocked, or closed on nothing (jaws met): open, back out above the bin, try the next one.
         tried.append(f"#{g.rank}: {log.message or 'closed on nothing'}")
@@ -74,27 +73,32 @@ def grasp_first_fge(cell, max_candidates: int = 10, hand: HandModel | None = Non
     raise RuntimeError("no FGE grasp held anything: " + "; ".join(tried))
 
 
-def pick_and_lift(cell, out_dir: str | Path, f_stop: float = 3.0,
-                  max_candidates: int = 10, hand: HandModel | None = None) -> DemoResult:
-    """One grasp-and-lift on ``cell`` (a :class:`harnesspick.sim.cell.SimCell`), outputs written to ``out_dir``."""
+def pick_and_lift(cell, out_dir: str | Path, f_stop: float | None = None, cfg: PolicyConfig | None = None,
+                  hand: HandModel | None = None) -> DemoResult:
+    """One grasp-and-lift on ``cell`` (a :class:`harnesspick.sim.cell.SimCell`) as the closed loop does them (the
+    policy config's grasp and lift, default ``PolicyConfig()``; ``f_stop`` overrides its initial F_stop, N), outputs
+    written to ``out_dir``."""
+    from harnesspick.policy.closed_loop import lift_to_pose
     from harnesspick.sim.plots import save_force_plot
+
+    cfg = cfg or PolicyConfig()
+    f_stop = cfg.thresholds.f_stop if f_stop is None else f_stop
 
     t_wall = time.perf_counter()
     t_sim = cell.sim.time
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    lay = cell.cfg.layout
     coms0 = cell.truth.coms()
-    g, glog = grasp_first_fge(cell, max_candidates, hand, out / "grasps.png")
+    g, glog = grasp_first_fge(cell, cfg, hand, out / "grasps.png")
     arm = cell.robot.right
     ft = cell.wrist_ft  # gravity-compensated: the lift tilts the hand
-    llog = lift(arm, ft, lay.lift_point, f_stop=f_stop, tilt=lay.lift_tilt)
+    llog = lift_to_pose(arm, ft, cfg, f_stop)
     cell.robot.hold(0.5)
     fz = np.array([s.fz for s in llog.forces]) if llog.forces else np.zeros(1)
     held = cell.held("right")
     lifted = [i for i in cell.truth.raised_since(coms0, 0.10) if i not in held]
     save_force_plot(out / "force.png", llog.forces, f_stop=f_stop, title="lift: wrist Fz")
-    res = DemoResult(g.rank, [float(x) for x in g.pose.position], bool(llog.message.startswith("stopped")),
+    res = DemoResult(g.rank, [float(x) for x in g.pose.position], bool(llog.params.get("stopped")),
                      float(fz.max()), float(ft.latest().fz), held, lifted, out, time.perf_counter() - t_wall,
                      cell.sim.time - t_sim)
     (out / "attempt.json").write_text(json.dumps({

@@ -31,9 +31,10 @@ import numpy as np
 from harnesspick.devices.interfaces import Arm, Chest, ForceTorqueSensor, Gripper, WrenchSample
 from harnesspick.policy.config import PolicyConfig
 from harnesspick.policy.tuning import OnlineTuner
+from harnesspick.primitives.base import PrimitiveLog
 from harnesspick.primitives.circle import circle, helix_height
 from harnesspick.primitives.orientation import tilt_forward
-from harnesspick.primitives.pick import PrimitiveLog, grasp
+from harnesspick.primitives.pick import grasp
 from harnesspick.primitives.regrasp import regrasp
 from harnesspick.primitives.spin import spin
 from harnesspick.primitives.swing import swing
@@ -50,6 +51,15 @@ from harnesspick.primitives.transport import (
 from harnesspick.signals.force import InvalidForceError, fz_stays_flat
 
 Observer = Callable[[str, PrimitiveLog], None]
+
+
+def lift_to_pose(arm: Arm, ft: ForceTorqueSensor, cfg: PolicyConfig, f_stop: float | None) -> PrimitiveLog:
+    """Algorithm 1's lift, as the closed loop does it after a grasp: straight up to the safe height, then to the
+    lift pose with the tool tilted by ``poses.lift_tilt``, at ``loop.lift_speed``, stopped when Fz > ``f_stop``
+    (None: never) and aborted when |F| > ``thresholds.f_max``. ``ft`` must be gravity-compensated (the hand tilts)."""
+    p = cfg.poses
+    return lift_monitored(arm, ft, p.lift_height, f_stop, cfg.thresholds.f_max, cfg.loop.lift_speed,
+                          via_height=p.safe_height, then=(*p.lift_xy, p.lift_height), tilt=p.lift_tilt)
 
 
 @dataclass
@@ -257,8 +267,7 @@ class ClosedLoop:
         while True:
             f_stop = self.tuner.f_stop
             if not relift:
-                lg = a.record(lift_monitored(d.main, d.ft, p.lift_height, f_stop, th.f_max, lc.lift_speed,
-                                             via_height=p.safe_height, then=lift_pos, tilt=p.lift_tilt))
+                lg = a.record(lift_to_pose(d.main, d.ft, c, f_stop))
             else:
                 lg = a.record(monitored_move(d.main, d.ft, lift_pos, f_stop, th.f_max, lc.relift_speed, name="lift",
                                              quaternion=self._lift_q(d)))

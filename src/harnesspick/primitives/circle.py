@@ -22,8 +22,8 @@ from pydantic import Field
 
 from harnesspick.config_io import ConfigModel
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Pose
+from harnesspick.primitives.base import PrimitiveLog
 from harnesspick.primitives.guards import ForceGuard
-from harnesspick.primitives.pick import PrimitiveLog
 from harnesspick.primitives.spin import SpinConfig, spin
 
 

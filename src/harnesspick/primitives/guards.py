@@ -9,6 +9,9 @@ import numpy as np
 
 from harnesspick.devices.interfaces import ForceTorqueSensor, WrenchSample
 
+_SAME_T = 1e-6
+"""s; sample times closer than this are the same sample (sensors sample at 1 kHz at most)."""
+
 
 @dataclass
 class ForceGuard:
@@ -17,11 +20,11 @@ class ForceGuard:
     Pass it as ``monitor=`` to an :class:`~harnesspick.devices.interfaces.Arm` move; it is called once per control
     period. ``f_stop`` and ``f_max`` come from the caller's config (``PolicyConfig.thresholds``); there are no
     defaults here. Each call examines every sample that arrived since the last call (a sensor faster than the
-    control loop can deliver several), oldest first, and stops the motion at the first one with Fz > ``f_stop`` (if given; N,
-    tool frame at tare, + = pulling down) or, for safety, |F| > ``f_max`` (N), a non-finite force, or any error the
-    sensor raises (stale data, a lost link, saturation: :mod:`harnesspick.devices.errors`). ``stopped`` / ``safety``
-    / ``reason`` say what happened, ``crossing`` is the sample that tripped it; ``peak_fz`` and ``peak_force`` track
-    the largest values seen. Call :meth:`begin` before each motion.
+    control loop can deliver several), oldest first, and stops the motion at the first one with Fz > ``f_stop``
+    (if given; N, tool frame at tare, + = pulling down) or, for safety, |F| > ``f_max`` (N), a non-finite force, or
+    any error the sensor raises (stale data, a lost link, saturation: :mod:`harnesspick.devices.errors`).
+    ``stopped`` / ``safety`` / ``reason`` say what happened, ``crossing`` is the sample that tripped it; ``peak_fz``
+    and ``peak_force`` track the largest values seen. Call :meth:`begin` before each motion.
     """
 
     ft: ForceTorqueSensor
@@ -34,7 +37,8 @@ class ForceGuard:
     peak_force: float = 0.0
     t_start: float = field(default=0.0)
     crossing: WrenchSample | None = None
-    _next_t: float = field(default=-np.inf, repr=False)
+    _from_t: float = field(default=-np.inf, repr=False)  # samples at or after this are not examined yet
+    _fresh: bool = field(default=True, repr=False)  # no call since begin()
 
     def begin(self, f_stop: float | None = None) -> ForceGuard:
         """Reset before a motion (optionally with a new F_stop); returns self."""
@@ -44,7 +48,7 @@ class ForceGuard:
         self.crossing = None
         self.peak_fz, self.peak_force = -np.inf, 0.0
         self.t_start = self._now()
-        self._next_t = self.t_start  # the newest sample at the start is examined too
+        self._from_t, self._fresh = self.t_start + _SAME_T, True
         return self
 
     def _now(self) -> float:
@@ -58,13 +62,17 @@ class ForceGuard:
             return True
         try:
             newest = self.ft.latest()  # also the sensor's staleness and saturation checks, every period
-            if newest.t < self._next_t:
-                return False  # nothing new since the last call
-            new = [s for s in self.ft.read_since(self._next_t) if s.t >= self._next_t] or [newest]
+            new = []
+            if newest.t >= self._from_t:  # read_since may be inclusive or exclusive of its bound: ask a little earlier
+                new = [s for s in self.ft.read_since(self._from_t - _SAME_T) if s.t >= self._from_t] or [newest]
+            elif self._fresh:  # nothing since begin(): the sample current at the start is examined once
+                new = [newest]
         except Exception as e:  # noqa: BLE001 - fail-safe: any sensor problem stops the arm
             self.safety, self.reason = True, f"force sensor error: {type(e).__name__}: {e}"
             return True
-        self._next_t = float(new[-1].t) + 1e-9
+        self._fresh = False
+        if new:
+            self._from_t = float(new[-1].t) + _SAME_T
         return any(self._examine(s) for s in new)
 
     def _examine(self, s: WrenchSample) -> bool:

@@ -10,8 +10,8 @@ from scipy.spatial.transform import Rotation
 
 from harnesspick.devices.gravity import HandLoad, identify_hand_load
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Pose
+from harnesspick.primitives.base import hold_still, still_samples
 from harnesspick.primitives.orientation import as_rotation, as_wxyz
-from harnesspick.primitives.pick import hold_still, still_samples
 
 
 def measure_hand_load(

@@ -38,9 +38,9 @@ from scipy.spatial.transform import Rotation
 
 from harnesspick.config_io import ConfigModel
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose
+from harnesspick.primitives.base import PrimitiveLog, still_samples
 from harnesspick.primitives.guards import ContactGuard, ForceGuard
 from harnesspick.primitives.orientation import as_rotation, as_wxyz
-from harnesspick.primitives.pick import PrimitiveLog, still_samples
 from harnesspick.primitives.swing import LIMIT_MARGIN
 
 

@@ -28,8 +28,8 @@ from pydantic import Field
 
 from harnesspick.config_io import ConfigModel
 from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, MotionResult
+from harnesspick.primitives.base import PrimitiveLog
 from harnesspick.primitives.guards import ForceGuard
-from harnesspick.primitives.pick import PrimitiveLog
 
 Vec3 = tuple[float, float, float]
 

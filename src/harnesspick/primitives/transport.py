@@ -13,9 +13,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from harnesspick.devices.interfaces import Arm, Chest, ForceTorqueSensor, Gripper, Pose
+from harnesspick.primitives.base import PrimitiveLog, hold_still, still_samples
 from harnesspick.primitives.guards import ForceGuard
 from harnesspick.primitives.orientation import level, roll_about_tool, tilt_forward
-from harnesspick.primitives.pick import PrimitiveLog, hold_still, still_samples
 
 
 def _unreachable(res) -> bool:

@@ -6,8 +6,9 @@
 - :func:`fz_stays_flat`: the "Fz stays flat during the lift" test that triggers a regrasp (the gripper holds a
   harness end, or the harness is too long to load it). See :class:`FlatTestConfig` for the tolerance.
 - :func:`first_crossing` / :func:`threshold_report`: where Fz first exceeds F_stop and F_fail.
-- :class:`FzMonitor`: an :data:`~harnesspick.devices.interfaces.Monitor` that stops a motion when the tared Fz
-  exceeds F_stop, and also (fail-safe) on invalid or stale force data.
+
+The motion monitor that stops the arm at F_stop is :class:`harnesspick.primitives.guards.ForceGuard` (one for every
+primitive and backend).
 
 NaN is never a force: every function raises :class:`InvalidForceError` on NaN/inf input unless asked to
 ``nan_policy="omit"`` (drop those samples, counted) or, for crossings, ``nan_policy="trip"`` (a NaN counts as
@@ -29,10 +30,6 @@ from harnesspick.devices.interfaces import ForceTorqueSensor, WrenchSample
 
 log = logging.getLogger(__name__)
 
-F_STOP_DEFAULT = 3.0
-"""N, the paper's initial entanglement threshold."""
-F_FAIL_DEFAULT = 1.0
-"""N, the paper's initial single-object weight threshold."""
 MEDIAN_WINDOW_DEFAULT = 11
 """Samples; the original code's median window (0.55 s at 20 Hz)."""
 
@@ -327,11 +324,12 @@ class ThresholdReport:
 def threshold_report(
     t: Sequence[float] | np.ndarray,
     fz: Sequence[float] | np.ndarray,
-    f_stop: float = F_STOP_DEFAULT,
-    f_fail: float = F_FAIL_DEFAULT,
+    f_stop: float,
+    f_fail: float,
     median_window: int = MEDIAN_WINDOW_DEFAULT,
 ) -> ThresholdReport:
-    """First crossings of F_stop and F_fail on the raw and on the median-filtered Fz (NaN raises)."""
+    """First crossings of F_stop and F_fail (N; the policy's thresholds, ``ThresholdConfig``) on the raw and on the
+    median-filtered Fz (NaN raises)."""
     tt, f = _as_series(t, "t"), _as_series(fz)
     check_finite(f)
     m = median_filter(f, median_window)
@@ -402,64 +400,3 @@ class FzStream:
     @property
     def fz(self) -> np.ndarray:
         return np.asarray(self._f, dtype=float)
-
-
-class FzMonitor:
-    """A motion monitor: returns True (stop) once tared Fz exceeds ``f_stop``.
-
-    Fail-safe: it also stops on a NaN force or on any sensor error (stale data, disconnection, saturation),
-    with the cause in :attr:`reason`. ``causal_window`` > 1 compares the trailing median of that many samples
-    instead of the raw value (less noise, (window-1)/2 samples more delay). Call :meth:`begin` (which tares
-    unless ``tare=False``) before the motion; pass the monitor itself as ``monitor=``.
-    """
-
-    def __init__(
-        self,
-        sensor: ForceTorqueSensor,
-        f_stop: float = F_STOP_DEFAULT,
-        causal_window: int = 1,
-        tare_window_s: float = 1.0,
-    ) -> None:
-        self.stream = FzStream(sensor)
-        self.f_stop = float(f_stop)
-        self.causal_window = int(causal_window)
-        self.tare_window_s = tare_window_s
-        self.tripped = False
-        self.reason = ""
-        self.crossing: Crossing | None = None
-
-    def begin(self, tare: bool = True) -> None:
-        """Reset the monitor (and tare the stream) before a motion."""
-        self.tripped, self.reason, self.crossing = False, "", None
-        if tare:
-            self.stream.tare(self.tare_window_s)
-        else:
-            newest = self.stream.sensor.latest()
-            self.stream._last_t = newest.t
-
-    def _trip(self, reason: str, crossing: Crossing | None = None) -> bool:
-        self.tripped, self.reason, self.crossing = True, reason, crossing
-        log.info("Fz monitor stop: %s", reason)
-        return True
-
-    def __call__(self) -> bool:
-        if self.tripped:
-            return True
-        try:
-            new = self.stream.update()
-            self.stream.sensor.latest()  # staleness and saturation checks even when no new sample came
-        except Exception as e:  # fail-safe: any sensor problem stops the motion
-            return self._trip(f"force sensor error: {type(e).__name__}: {e}")
-        f, t = self.stream.fz, self.stream.t
-        w = max(1, self.causal_window)
-        for i in range(f.size - len(new), f.size):  # every new sample, not only the newest
-            window = f[max(0, i - w + 1) : i + 1]
-            if not np.all(np.isfinite(window)):
-                return self._trip("non-finite Fz", Crossing(i, float(t[i]), float(f[i]), self.f_stop, True))
-            value = float(np.median(window))
-            if value > self.f_stop:
-                return self._trip(
-                    f"Fz {value:.3f} N > F_stop {self.f_stop:.3f} N at t={t[i]:.3f} s",
-                    Crossing(i, float(t[i]), value, self.f_stop),
-                )
-        return False
