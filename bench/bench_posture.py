@@ -22,10 +22,11 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 import harnesspick  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
+from harnesspick.devices.interfaces import as_rotation
 from harnesspick.policy.config import PolicyConfig
 from harnesspick.primitives.regrasp import TOOL_DOWN
 from harnesspick.primitives.swing import _stroke_clearance, wrist_targets
-from harnesspick.sim.arm_ik import _ArmIK, _quat_to_rot
+from harnesspick.sim.arm_ik import _ArmIK
 from harnesspick.sim.control_config import ControlConfig
 from harnesspick.sim.robot_model import RobotConfig, arm_limits, named_poses, robot_only_model
 from harnesspick.sim.self_collision import HandClearance
@@ -73,7 +74,7 @@ def main() -> None:
         for yaw in range(0, 180, 20):
             best = None
             for yy in (yaw, yaw + 180):
-                down = _quat_to_rot(TOOL_DOWN) * Rotation.from_euler("z", yy, degrees=True)
+                down = as_rotation(TOOL_DOWN) * Rotation.from_euler("z", yy, degrees=True)
                 rot = Rotation.from_euler("y", -tilt, degrees=True) * down
                 q_all[7:13] = named_poses()["init_rtm"]["right"]
                 ik.set_state(q_all)

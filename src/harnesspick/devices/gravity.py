@@ -29,9 +29,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, WrenchSample
+from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, WrenchSample, as_rotation
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 """m/s^2, in the base frame (z up)."""
@@ -125,7 +124,7 @@ class GravityCompensatedSensor:
 
     def _tool_rotation(self) -> np.ndarray:
         q = np.asarray(self.arm.tool_pose().quaternion, float)
-        return Rotation.from_quat(np.roll(q, -1)).as_matrix()
+        return as_rotation(q).as_matrix()
 
     def _orientation_at(self, s: WrenchSample) -> np.ndarray:
         r = _rotation(s)

@@ -15,8 +15,20 @@ from dataclasses import dataclass, field
 from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 ArmSide = Literal["left", "right"]
+
+
+def as_rotation(q) -> Rotation:
+    """The rotation of a (w, x, y, z) quaternion (the convention of every quaternion in harnesspick)."""
+    return Rotation.from_quat(np.roll(np.asarray(q, float), -1))
+
+
+def as_wxyz(r: Rotation, w_positive: bool = False) -> np.ndarray:
+    """The (w, x, y, z) quaternion of a rotation; with ``w_positive`` the one of the pair q, -q whose w >= 0."""
+    q = np.roll(r.as_quat(), 1)
+    return q if not w_positive or q[0] >= 0 else -q
 
 
 @dataclass(frozen=True)
@@ -56,6 +68,9 @@ class MotionResult:
     duration: float
     reason: str = ""
     final_joints: np.ndarray | None = None
+    refused: Literal["", "ik", "self_collision", "limits"] = ""
+    """Why the arm refused the motion before moving ('' = it did not): the target misses the IK ("ik"), the path would
+    bring the arm into itself ("self_collision"), or it breaks the backend's own limits ("limits")."""
 
 
 Monitor = Callable[[], bool]

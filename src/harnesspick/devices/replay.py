@@ -512,11 +512,12 @@ class ReplayArm:
         now = self.clock.now()
         self.events.append(ReplayEvent(now, now, self.name, "stop"))
 
-    def _refuse(self, action: str, reason: str, detail: dict[str, Any]) -> MotionResult:
+    def _refuse(self, action: str, reason: str, detail: dict[str, Any],
+                kind: Literal["ik", "limits"] = "limits") -> MotionResult:
         now = self.clock.now()
         log.warning("%s %s refused: %s", self.name, action, reason)
         self.events.append(ReplayEvent(now, now, self.name, action, {**detail, "refused": reason}))
-        return MotionResult(False, False, 0.0, reason, self._q.copy())
+        return MotionResult(False, False, 0.0, reason, self._q.copy(), refused=kind)
 
     def _run(self, duration: float, monitor: Monitor | None, apply: Callable[[float], None]) -> tuple[bool, float, str]:
         """Advance the clock through the motion, calling the monitor once per control period."""
@@ -613,7 +614,7 @@ class ReplayArm:
         if self.ik is not None:
             q = self.ik(target, self._q.copy())
             if q is None:
-                return self._refuse("move_tool", "no IK solution", detail)
+                return self._refuse("move_tool", "no IK solution", detail, kind="ik")
             res = self.move_joints(q, speed_scale, monitor)
             self._pose = target if res.completed else self._pose
             return res

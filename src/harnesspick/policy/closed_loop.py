@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 
@@ -83,14 +83,23 @@ class Devices:
         return cls(r.right, r.right_gripper, cell.wrist_ft, r.left, r.left_gripper, r.chest)
 
 
+Outcome = Literal[
+    "unknown", "delivered", "released", "nothing_grasped", "grasp_failed", "dropped", "regrasp_failed", "gave_up",
+    "safety_abort", "budget_exceeded", "motion_failed", "diverged", "error",
+]
+"""What an attempt ended with, as the robot believes it: delivered | released (open loop, unchecked) |
+nothing_grasped | grasp_failed | dropped | regrasp_failed | gave_up | safety_abort | budget_exceeded | motion_failed
+(a lift the arm could not make) | diverged (the simulation) | error (an exception; both set by the experiment
+runner)."""
+OUTCOMES: tuple[str, ...] = get_args(Outcome)
+
+
 @dataclass
 class AttemptResult:
     """What the robot did and believes (ground truth is added by the experiment, not here)."""
 
-    outcome: str = "unknown"
-    """delivered | released (open loop, unchecked) | nothing_grasped | grasp_failed | dropped | regrasp_failed |
-    gave_up | safety_abort | budget_exceeded | motion_failed (a lift the arm could not make) | error (an exception,
-    set by the experiment runner)"""
+    outcome: Outcome = "unknown"
+    """:data:`Outcome`"""
     message: str = ""
     grasp: dict | None = None
     grasp_index: int | None = None
@@ -139,8 +148,10 @@ class AttemptResult:
 class _End(Exception):
     """Ends an attempt with an outcome (budget, safety abort)."""
 
-    def __init__(self, outcome: str, message: str):
+    def __init__(self, outcome: Outcome, message: str):
         super().__init__(message)
+        if outcome not in OUTCOMES:
+            raise ValueError(f"unknown attempt outcome {outcome!r}")
         self.outcome, self.message = outcome, message
 
 
@@ -169,7 +180,7 @@ class _Attempt:
         r.steps += 1
         if self.observer is not None:
             self.observer(log.name, log)
-        if not log.ok and log.message.startswith("safety"):
+        if not log.ok and log.safety:
             self.dev.main_gripper.open()
             raise _End("safety_abort", f"{log.name}: {log.message}; gripper opened")
         if final:

@@ -32,6 +32,10 @@ class PrimitiveLog:
     forces: list[WrenchSample] = field(default_factory=list)
     ok: bool = True
     message: str = ""
+    safety: bool = False
+    """Aborted by the force guard's safety limit (|F| > F_max, a sensor fault): the caller opens the gripper."""
+    unreachable: bool = False
+    """Failed because the arm refused a target or path as out of its reach (IK miss or self-collision)."""
 
     def as_dict(self) -> dict:
         return {

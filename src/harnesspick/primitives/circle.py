@@ -89,11 +89,11 @@ def circle(
     guard = ForceGuard(ft, None, f_max).begin()
     for p in pts:
         res = arm.move_tool(Pose(p, start.quaternion), speed_scale=speed, monitor=guard, linear=True)
-        if not res.completed and not guard.safety and "IK" in res.reason:
+        if not res.completed and not guard.safety and res.refused == "ik":
             res = arm.move_tool(Pose(p, start.quaternion), speed_scale=speed, monitor=guard, linear=False)
         log.motions.append(res)
         if guard.safety:
-            log.ok, log.message = False, f"safety abort: {guard.reason}"
+            log.ok, log.message, log.safety = False, f"safety abort: {guard.reason}", True
             break
         if not res.completed:
             log.ok, log.message = False, f"waypoint {np.round(p, 3).tolist()} not reached: {res.reason}"
@@ -105,7 +105,7 @@ def circle(
         log.forces += sp.forces
         log.params["spin"] = sp.params
         if not sp.ok:
-            log.ok, log.message = False, sp.message
+            log.ok, log.message, log.safety = False, sp.message, sp.safety
     if log.ok:
         log.message = "done"
     return log

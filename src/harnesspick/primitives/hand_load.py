@@ -9,9 +9,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from harnesspick.devices.gravity import HandLoad, identify_hand_load
-from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Pose
+from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Pose, as_rotation, as_wxyz
 from harnesspick.primitives.base import hold_still, still_samples
-from harnesspick.primitives.orientation import as_rotation, as_wxyz
 
 
 def measure_hand_load(

@@ -7,15 +7,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-
-def as_rotation(q) -> Rotation:
-    """The rotation of a (w, x, y, z) quaternion."""
-    return Rotation.from_quat(np.roll(np.asarray(q, float), -1))
-
-
-def as_wxyz(r: Rotation) -> np.ndarray:
-    """The (w, x, y, z) quaternion of a rotation."""
-    return np.roll(r.as_quat(), 1)
+from harnesspick.devices.interfaces import as_rotation, as_wxyz
 
 
 def roll_about_tool(q: np.ndarray, angle: float) -> np.ndarray:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose
+from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose, as_rotation, as_wxyz
 from harnesspick.primitives.base import PrimitiveLog
 from harnesspick.primitives.guards import ContactGuard, ForceGuard
 
@@ -24,15 +24,15 @@ def tool_pose_from_grasp(grasp_pose: Pose, current: Pose | None = None) -> Pose:
     The NEXTAGE TCP closes along its y axis, so the frame is turned -90 deg about the approach axis; of the
     two symmetric solutions the one closer to ``current`` is taken (less wrist roll).
     """
-    r = Rotation.from_quat(np.roll(np.asarray(grasp_pose.quaternion, float), -1)) * Rotation.from_euler("z", -90,
+    r = as_rotation(grasp_pose.quaternion) * Rotation.from_euler("z", -90,
                                                                                                            degrees=True)
     flipped = r * Rotation.from_euler("z", 180, degrees=True)
     if current is not None:
-        rc = Rotation.from_quat(np.roll(np.asarray(current.quaternion, float), -1))
+        rc = as_rotation(current.quaternion)
         if (rc.inv() * flipped).magnitude() < (rc.inv() * r).magnitude():
             r = flipped
     p = np.asarray(grasp_pose.position, float) + np.array([0.0, 0.0, TCP_BEHIND_TIPS])
-    return Pose(p, np.roll(r.as_quat(), 1))
+    return Pose(p, as_wxyz(r))
 
 
 def grasp(

@@ -37,10 +37,9 @@ from pydantic import Field
 from scipy.spatial.transform import Rotation
 
 from harnesspick.config_io import ConfigModel
-from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose
+from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose, as_rotation, as_wxyz
 from harnesspick.primitives.base import PrimitiveLog, still_samples
 from harnesspick.primitives.guards import ContactGuard, ForceGuard
-from harnesspick.primitives.orientation import as_rotation, as_wxyz
 from harnesspick.primitives.swing import LIMIT_MARGIN
 
 
@@ -144,8 +143,8 @@ def regrasp(
     steps: list[str] = []
     params["steps"] = steps
 
-    def fail(msg: str) -> PrimitiveLog:
-        log.ok, log.message = False, msg
+    def fail(msg: str, safety: bool = False) -> PrimitiveLog:
+        log.ok, log.message, log.safety = False, msg, safety
         steps.append(f"FAILED: {msg}")
         log.forces = guard.samples()
         return log
@@ -213,7 +212,8 @@ def regrasp(
         if reached or guard.safety:
             break
     if not reached:
-        return fail("main arm cannot reach the hand-over pose" if not guard.safety else f"safety: {guard.reason}")
+        return fail("main arm cannot reach the hand-over pose" if not guard.safety else f"safety: {guard.reason}",
+                    safety=guard.safety)
     # 2. which side hangs straight: torque, roll by pi, torque
     def tool_torque() -> np.ndarray:
         """The held load's torque in the tool frame now (z = approach), whatever frame the sensor reports in."""
@@ -261,7 +261,7 @@ def regrasp(
     if not got:
         retreat_support()
         if guard.safety:
-            return fail(f"safety: {guard.reason}")
+            return fail(f"safety: {guard.reason}", safety=True)
         return fail("support could not grasp below the main gripper (" + "; ".join(tries) + ")")
     xs += off
     steps.append(f"support closed at width {support_gripper.width() * 1000:.1f} mm (offset {off * 1000:+.0f} mm)")
@@ -284,7 +284,7 @@ def regrasp(
     if not got:
         retreat_support()
         if guard.safety:
-            return fail(f"safety: {guard.reason} (support let go)")
+            return fail(f"safety: {guard.reason} (support let go)", safety=True)
         return fail("main arm could not regrasp below the support gripper (" + "; ".join(tries) + "; support let go)")
     steps.append(f"main closed at width {main_gripper.width() * 1000:.1f} mm (offset {off * 1000:+.0f} mm)")
     # 6. support lets go and returns; main to the end pose
@@ -300,5 +300,5 @@ def regrasp(
         log.message = "regrasped"
     log.forces = guard.samples()
     if guard.safety:
-        log.ok, log.message = False, f"safety abort: {guard.reason}"
+        log.ok, log.message, log.safety = False, f"safety abort: {guard.reason}", True
     return log

@@ -188,6 +188,7 @@ def swing(
         if guard.safety or not (res.completed or res.stopped_by_monitor):
             log.ok = False
             log.message = f"safety abort: {guard.reason}" if guard.safety else f"stroke failed: {res.reason}"
+            log.safety = guard.safety
             break
         prev = tgt
     log.params.update({"targets_j345": strokes, "omega_achieved": omegas, "clamps": notes,

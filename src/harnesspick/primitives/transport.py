@@ -12,14 +12,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from harnesspick.devices.interfaces import Arm, Chest, ForceTorqueSensor, Gripper, Pose
+from harnesspick.devices.interfaces import Arm, Chest, ForceTorqueSensor, Gripper, MotionResult, Pose
 from harnesspick.primitives.base import PrimitiveLog, hold_still, still_samples
 from harnesspick.primitives.guards import ForceGuard
 from harnesspick.primitives.orientation import level, roll_about_tool, tilt_forward
 
 
-def _unreachable(res) -> bool:
-    return not res.completed and not res.stopped_by_monitor and ("IK" in res.reason or "self-collision" in res.reason)
+def _unreachable(res: MotionResult) -> bool:
+    return not res.completed and not res.stopped_by_monitor and res.refused in ("ik", "self_collision")
 
 
 def _guarded_log(log: PrimitiveLog, guard: ForceGuard, res, name: str) -> PrimitiveLog:
@@ -28,8 +28,9 @@ def _guarded_log(log: PrimitiveLog, guard: ForceGuard, res, name: str) -> Primit
     log.forces = guard.samples()
     log.params.update({"stopped": guard.stopped, "peak_fz": float(guard.peak_fz),
                        "peak_force": float(guard.peak_force)})
+    log.unreachable = _unreachable(res)
     if guard.safety:
-        log.ok, log.message = False, f"safety abort: {guard.reason}"
+        log.ok, log.message, log.safety = False, f"safety abort: {guard.reason}", True
     elif guard.stopped:
         log.message = f"stopped: {guard.reason}"
     elif not res.completed:
@@ -89,8 +90,7 @@ def lift_monitored(
     # 7.5 mm short at (0.28, -0.30)); then the lift rises as far as ``via_drop`` lower, still above the bin rim.
     for via in (max(via_height - d, p[2]) for d in (0.0, *via_drop)):
         first = monitored_move(arm, ft, (p[0], p[1], via), f_stop, f_max, speed_scale, name="lift")
-        out_of_reach = "IK" in first.message or "self-collision" in first.message
-        if first.ok or first.params.get("stopped") or not out_of_reach:
+        if first.ok or first.params.get("stopped") or not first.unreachable:
             break
     if not first.ok or first.params.get("stopped"):
         return first
@@ -155,7 +155,7 @@ def put(
     """Lower the TCP to z = ``height`` where it is, open the gripper, rise ``rise`` (put / put back)."""
     p = np.asarray(arm.tool_pose().position, float)
     log = monitored_move(arm, ft, (p[0], p[1], height), None, f_max, speed_scale, name=name)
-    if log.ok or not log.message.startswith("safety"):
+    if log.ok or not log.safety:
         gripper.open()
         hold_still(arm, 0.3)
         up = arm.move_tool(Pose(np.array([p[0], p[1], max(height + rise, p[2])]), arm.tool_pose().quaternion),
@@ -179,6 +179,7 @@ def put_back(
     rel.forces = log.forces + rel.forces
     if not log.ok:
         rel.ok, rel.message = False, log.message + " (released where it stopped)"
+        rel.safety = rel.safety or log.safety
     return rel
 
 

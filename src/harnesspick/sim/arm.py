@@ -13,8 +13,8 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from harnesspick.devices.interfaces import ArmSide, Monitor, MotionResult, Pose
-from harnesspick.sim.arm_ik import _ArmIK, _quat_to_rot, _rot_to_quat
+from harnesspick.devices.interfaces import ArmSide, Monitor, MotionResult, Pose, as_rotation, as_wxyz
+from harnesspick.sim.arm_ik import _ArmIK
 from harnesspick.sim.control_config import ControlConfig
 from harnesspick.sim.engine import Simulation
 from harnesspick.sim.joint_motion import _Group, _JointMover
@@ -102,7 +102,7 @@ class SimArm(_JointMover):
         wr = d.xmat[self._waist].reshape(3, 3)
         p = wr.T @ (d.site_xpos[self._site] - d.xpos[self._waist])
         r = wr.T @ d.site_xmat[self._site].reshape(3, 3)
-        return Pose(p, _rot_to_quat(Rotation.from_matrix(r)))
+        return Pose(p, as_wxyz(Rotation.from_matrix(r), w_positive=True))
 
     def solve_ik(self, target: Pose, q_start: np.ndarray | None = None) -> tuple[np.ndarray, float, float]:
         """Joint angles putting the TCP at ``target`` (WAIST frame), from ``q_start`` (default: current joints).
@@ -114,7 +114,7 @@ class SimArm(_JointMover):
             q_all[self._arm_slice()] = q_start
         self.ik.set_state(q_all)
         return self.ik.solve(
-            np.asarray(target.position, float), _quat_to_rot(target.quaternion), 3 * self.ctrl.ik_max_iter
+            np.asarray(target.position, float), as_rotation(target.quaternion), 3 * self.ctrl.ik_max_iter
         )
 
     def _solve_from_seeds(
@@ -171,7 +171,7 @@ class SimArm(_JointMover):
         checked = False
         start = self.tool_pose()
         p0, p1 = np.asarray(start.position, float), np.asarray(target.position, float)
-        r0, r1 = _quat_to_rot(start.quaternion), _quat_to_rot(target.quaternion)
+        r0, r1 = as_rotation(start.quaternion), as_rotation(target.quaternion)
         dist = float(np.linalg.norm(p1 - p0))
         angle = float((r0.inv() * r1).magnitude())
         q_now = self.group.q()
@@ -201,6 +201,7 @@ class SimArm(_JointMover):
                 0.0,
                 f"IK failed: misses the target by {ep * 1000:.1f} mm, {np.degrees(er):.2f} deg",
                 q_now,
+                refused="ik",
             )
         wp = np.array(waypoints)
         wp[-1], reason = self.group.clamp(wp[-1])

@@ -1,9 +1,9 @@
 """Inverse kinematics of one NEXTAGE arm: mink differential IK of the TCP on the robot-only model.
 
 Targets are given in the WAIST frame (the robot base, :mod:`harnesspick.sim.robot_model`) and converted to the
-world frame of the robot-only model; positions in m, angles in rad. Quaternions are MuJoCo's (w, x, y, z);
-``_quat_to_rot`` / ``_rot_to_quat`` convert to and from scipy rotations. The IK keeps the hand away from its own
-arm and the body with a mink collision-avoidance limit (:func:`_self_collision_limit`).
+world frame of the robot-only model; positions in m, angles in rad. Quaternions are MuJoCo's (w, x, y, z),
+converted with ``devices.interfaces.as_rotation`` / ``as_wxyz``. The IK keeps the hand away from its own arm and the
+body with a mink collision-avoidance limit (:func:`_self_collision_limit`).
 """
 
 from __future__ import annotations
@@ -15,21 +15,10 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from harnesspick.devices.interfaces import ArmSide
+from harnesspick.devices.interfaces import ArmSide, as_rotation, as_wxyz
 from harnesspick.sim.control_config import ControlConfig
 from harnesspick.sim.robot_model import CHEST_JOINT, TCP_SITE, RobotConfig, arm_joint_names, robot_only_model
 from harnesspick.sim.self_collision import hand_geoms, obstacle_geoms
-
-
-def _quat_to_rot(q: np.ndarray) -> Rotation:
-    q = np.asarray(q, dtype=float)
-    return Rotation.from_quat([q[1], q[2], q[3], q[0]])
-
-
-def _rot_to_quat(r: Rotation) -> np.ndarray:
-    x, y, z, w = r.as_quat()
-    q = np.array([w, x, y, z])
-    return q if q[0] >= 0 else -q
 
 
 def _self_collision_limit(model: mujoco.MjModel, side: ArmSide, clearance: float) -> mink.CollisionAvoidanceLimit:
@@ -69,7 +58,7 @@ class _ArmIK:
         self.all_q = np.array([m.jnt_qposadr[m.joint(n).id] for n in self.all_names])
         waist = m.body("WAIST")
         self.waist_pos = np.array(m.body_pos[waist.id])
-        self.waist_rot = _quat_to_rot(m.body_quat[waist.id])
+        self.waist_rot = as_rotation(m.body_quat[waist.id])
 
     def set_state(self, q_all: np.ndarray) -> None:
         """Copy chest and both arms' joint values (ordered as ``all_names``) into the IK configuration."""
@@ -80,7 +69,7 @@ class _ArmIK:
     def to_world(self, pos: np.ndarray, rot: Rotation) -> mink.SE3:
         p = self.waist_pos + self.waist_rot.apply(pos)
         r = self.waist_rot * rot
-        return mink.SE3.from_rotation_and_translation(mink.SO3(_rot_to_quat(r)), p)
+        return mink.SE3.from_rotation_and_translation(mink.SO3(as_wxyz(r, w_positive=True)), p)
 
     def solve(self, pos: np.ndarray, rot: Rotation, max_iter: int) -> tuple[np.ndarray, float, float]:
         """Iterate from the current configuration toward the target; returns arm q, position and angle errors."""

@@ -361,7 +361,7 @@ class _JointMover:
                 msg = _join(msg, f"duration {duration:.3f} s too short for the limits, took {prof.T:.3f} s")
         refused = "" if checked else self._check_path(waypoints)
         if refused:
-            return MotionResult(False, False, 0.0, _join(reason, msg, refused), g.q())
+            return MotionResult(False, False, 0.0, _join(reason, msg, refused), g.q(), refused="self_collision")
         self.last_plan = (g.sim.time, path, prof)
         return _execute(g, path, prof, c, monitor, self._stop, _join(reason, msg))
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from harnesspick.devices.interfaces import Pose
+from harnesspick.devices.interfaces import Pose, as_wxyz
 
 
 def grasp_pose_on_link(cell, body: int, below_centre: float = 0.011) -> Pose:
@@ -22,9 +22,9 @@ def grasp_pose_on_link(cell, body: int, below_centre: float = 0.011) -> Pose:
         close = np.array([1.0, 0.0, 0.0])
     close /= np.linalg.norm(close)
     z = np.array([0.0, 0.0, -1.0])
-    q = Rotation.from_matrix(np.column_stack([close, np.cross(z, close), z])).as_quat()
+    q = as_wxyz(Rotation.from_matrix(np.column_stack([close, np.cross(z, close), z])))
     floor = cell.cfg.layout.main_bin.center[2]
-    return Pose(np.array([centre[0], centre[1], max(centre[2] - below_centre, floor + 0.002)]), np.roll(q, 1))
+    return Pose(np.array([centre[0], centre[1], max(centre[2] - below_centre, floor + 0.002)]), q)
 
 
 def topmost_trunk_link(cell) -> tuple[int, int]:
