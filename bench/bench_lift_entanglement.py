@@ -39,7 +39,7 @@ from _overrides import parse_override
 
 def run_seed(harness: str, n: int, seed: int, fill: dict, cache: str, shape: dict | None = None) -> dict:
     """One Lift-G attempt on a fresh bin; its truth-based counts."""
-    from harnesspick.experiments.attempt import attempt_record
+    from harnesspick.experiments.records import attempt_record
     from harnesspick.policy.methods import make_method
     from harnesspick.sim.bin_filling import BinFillError, FillConfig
     from harnesspick.sim.cell import CellConfig, SimCell

@@ -94,7 +94,7 @@ def test_a_cell_file_changes_only_the_fields_it_names(tmp_path):
 
 
 def test_pick_into_a_folder_of_another_run_is_refused_before_anything_runs(tmp_path):
-    from harnesspick.experiments.attempt import run_settings
+    from harnesspick.experiments.run_settings import run_settings
     from harnesspick.policy.config import PolicyConfig
     from harnesspick.sim.cell import CellConfig
 

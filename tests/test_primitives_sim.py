@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from harnesspick.devices.interfaces import Pose
-from harnesspick.experiments.attempt import read_records, run_attempts
+from harnesspick.experiments.records import read_records
+from harnesspick.experiments.runner import run_attempts
 from harnesspick.policy.config import CellPoses
 from harnesspick.primitives.pick import grasp, lift
 from harnesspick.primitives.regrasp import regrasp, tool_frame
@@ -324,7 +325,7 @@ def test_a_rerun_with_other_settings_is_refused_naming_them_and_nothing_is_lost(
     into the same file resumes only the same experiment: one with other settings is refused before any attempt runs,
     naming what differs, and the file is left as it was. Records written before the settings file existed are checked
     against what they say themselves."""
-    from harnesspick.experiments.attempt import RunSettingsMismatch
+    from harnesspick.experiments.run_settings import RunSettingsMismatch
     from harnesspick.policy.closed_loop import AttemptResult
     from harnesspick.policy.config import PolicyConfig
     from harnesspick.policy.methods import PickingMethod

@@ -49,7 +49,7 @@ def _real_attempt() -> RecordedAttempt:
 
 def test_devices_implement_the_protocols():
     cell = ReplayCell(_synthetic_attempt(np.zeros(40)))
-    assert isinstance(cell.force_sensor, ForceTorqueSensor)
+    assert isinstance(cell.wrist_ft, ForceTorqueSensor)
     assert isinstance(cell.camera, DepthCamera)
     assert isinstance(cell.arms["right"], Arm) and isinstance(cell.arms["left"], Arm)
     assert isinstance(cell.grippers["right"], Gripper)
@@ -115,7 +115,7 @@ def test_lift_on_a_real_recording_stops_within_one_control_period_of_f_stop():
     att = _real_attempt()
     t_lift = 1.0
     cell = ReplayCell(att, t0=t_lift)
-    arm, sensor = cell.arms["right"], cell.force_sensor
+    arm, sensor = cell.arms["right"], cell.wrist_ft
     mon = FzMonitor(sensor, f_stop=3.0, tare_window_s=1.0)
     mon.begin()
     q0 = arm.joint_positions()
@@ -143,19 +143,19 @@ def test_lift_on_a_real_recording_stops_within_one_control_period_of_f_stop():
 
 def test_motion_past_the_end_of_the_recording_stops_on_stale_data():
     cell = ReplayCell(_synthetic_attempt(np.full(40, 0.1)), t0=1.0)  # 2 s of data
-    mon = FzMonitor(cell.force_sensor, f_stop=3.0)
+    mon = FzMonitor(cell.wrist_ft, f_stop=3.0)
     mon.begin()
     res = cell.arms["right"].move_joints(cell.arms["right"].joint_positions() + 0.2, duration=3.0, monitor=mon)
     assert res.stopped_by_monitor
     assert "StaleDataError" in mon.reason
-    assert 1.95 + cell.force_sensor.stale_after_s <= cell.now() <= 2.0 + cell.force_sensor.stale_after_s + 0.06
+    assert 1.95 + cell.wrist_ft.stale_after_s <= cell.now() <= 2.0 + cell.wrist_ft.stale_after_s + 0.06
     with pytest.raises(StaleDataError):
-        cell.force_sensor.latest()
+        cell.wrist_ft.latest()
 
 
 def test_sensor_delivers_only_the_past_and_tares():
     cell = ReplayCell(_synthetic_attempt(np.r_[np.full(20, 0.5), np.linspace(0.5, 2.5, 20)]), t0=0.0)
-    s = cell.force_sensor
+    s = cell.wrist_ft
     assert s.sample_rate_hz == pytest.approx(20.0)
     assert s.latest().t == 0.0 and len(s.read_since(-1)) == 1
     cell.clock.advance(0.95)
@@ -168,7 +168,7 @@ def test_sensor_delivers_only_the_past_and_tares():
     assert len(new) == 10
     np.testing.assert_allclose([w.fz for w in new], np.linspace(0.5, 2.5, 20)[:10] - 0.5)
     with pytest.raises(StaleDataError):
-        ReplayCell(_synthetic_attempt(np.zeros(5)), t0=-1.0).force_sensor.latest()
+        ReplayCell(_synthetic_attempt(np.zeros(5)), t0=-1.0).wrist_ft.latest()
 
 
 def test_arm_limits_speed_clamp_grippers_and_camera():

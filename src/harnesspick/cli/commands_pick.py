@@ -1,4 +1,5 @@
-"""``harnesspick pick``: N picking attempts of a method on a seeded simulated bin, with records and force plots."""
+"""``harnesspick pick``: N picking attempts of a method on a seeded simulated bin -- or on any cell a factory builds
+(``--cell-backend``) -- with records and force plots."""
 
 from __future__ import annotations
 
@@ -16,16 +17,19 @@ console = Console()
 
 def run_and_report(
     method: str, attempts: int, *, harness: str, n: int, seed: int, task: str, cfg, out: Path, video: bool = False,
-    cell_cfg=None,
+    cell_cfg=None, cell_factory=None,
 ) -> dict:
     """Run (or resume) attempts with a progress bar, print a line per attempt, a table and a summary; return it.
-    Raises :class:`~harnesspick.experiments.attempt.RunSettingsMismatch` before anything runs if ``out`` holds a run
-    with other settings."""
-    from harnesspick.experiments.attempt import check_run, run_attempts, summarize
+    Raises :class:`~harnesspick.experiments.run_settings.RunSettingsMismatch` before anything runs if ``out`` holds a
+    run with other settings. ``cell_factory(harness, n, seed) -> Cell``: another cell than the simulated one
+    (``cell_cfg`` is then what the run's settings record of it)."""
+    from harnesspick.experiments.run_settings import check_run
+    from harnesspick.experiments.runner import run_attempts
+    from harnesspick.experiments.summary import summarize
 
     out.mkdir(parents=True, exist_ok=True)
     jsonl = out / "attempts.jsonl"
-    check_run(jsonl, method, task, harness, n, seed, cfg, cell_cfg)
+    check_run(jsonl, method, task, harness, n, seed, cfg, cell_cfg, sim=cell_factory is None)
     table = Table(title=f"{method} on {n} '{harness}' harnesses ({task}, seed {seed})")
     for col in ("#", "outcome", "goal", "mode", "primitives", "F_stop / F_fail after"):
         table.add_column(col)
@@ -38,23 +42,27 @@ def run_and_report(
             prims = " ".join(p["name"] for p in rec["primitives"] if p["name"] not in ("home", "retreat"))
             th = rec["thresholds_after"]
             resumed = " (resumed)" if res is None else ""
-            table.add_row(str(rec["attempt"]), rec["outcome"] + resumed, str(rec["truth"]["n_goal"]),
-                          rec["truth"]["failure_mode"] or "-", prims, f"{th['f_stop']:.2f} / {th['f_fail']:.2f}")
-            progress.console.print(f"attempt {rec['attempt']}: {rec['outcome']}, {rec['truth']['n_goal']} in the "
-                                   f"goal bin, mode {rec['truth']['failure_mode'] or '-'}: {prims}{resumed}")
+            truth = rec["truth"] or {"n_goal": "?", "failure_mode": "no ground truth"}
+            table.add_row(str(rec["attempt"]), rec["outcome"] + resumed, str(truth["n_goal"]),
+                          truth["failure_mode"] or "-", prims, f"{th['f_stop']:.2f} / {th['f_fail']:.2f}")
+            progress.console.print(f"attempt {rec['attempt']}: {rec['outcome']}, {truth['n_goal']} in the "
+                                   f"goal bin, mode {truth['failure_mode'] or '-'}: {prims}{resumed}")
             progress.advance(bar)
 
         records = run_attempts(method, attempts, jsonl, harness=harness, n_objects=n, seed=seed, task=task,  # type: ignore[arg-type]
                                cfg=cfg, on_record=on_record, plot_dir=out, video_dir=out if video else None,
-                               cell_cfg=cell_cfg)
+                               cell_cfg=cell_cfg, cell_factory=cell_factory)
     console.print(table)
     s = summarize(records)
     lo, hi = s["success_ci95"]
     console.print(f"success {s['successes']}/{s['attempts']} ({100 * s['success_rate']:.0f} %, 95 % interval "
                   f"{100 * lo:.0f}-{100 * hi:.0f} %); failure modes {s['failure_modes'] or 'none'}; "
                   f"swings {s['swings']}, regrasps {s['regrasps']}, circles {s['circles']}")
-    from harnesspick.experiments.attempt import read_run_settings
+    if s.get("without_truth"):
+        console.print(f"{s['without_truth']} attempt(s) on a cell without ground truth: not judged (their records "
+                      f"carry the policy's own outcome)")
     from harnesspick.experiments.report import save_tuning_plot, write_summary
+    from harnesspick.experiments.run_settings import read_run_settings
 
     write_summary(out / "summary.json", records, read_run_settings(jsonl))
     save_tuning_plot(out / "tuning.png", records, f"{method}: thresholds over the run ({task}, {n} {harness})")
@@ -64,10 +72,15 @@ def run_and_report(
     return s
 
 
-def default_out(method: str, task: str, harness: str, n: int, seed: int, cell: Path | None) -> Path:
-    """``runs/pick/<method>-<task>-<harness><n>-seed<seed>[-<cell file>]``: rerunning a command resumes its own
-    run, and another command writes elsewhere."""
+def default_out(method: str, task: str, harness: str, n: int, seed: int, cell: Path | None,
+                cell_backend: str = "sim") -> Path:
+    """``runs/pick/<method>-<task>-<harness><n>-seed<seed>[-<cell file>][-<cell backend>]``: rerunning a command
+    resumes its own run, and another command writes elsewhere."""
+    import re
+
     parts = [method, task, f"{Path(harness).stem}{n}", f"seed{seed}"] + ([cell.stem] if cell else [])
+    if cell_backend != "sim":
+        parts.append(re.sub(r"[^\w.]+", "_", cell_backend))
     return Path("runs/pick") / "-".join(parts)
 
 
@@ -92,6 +105,26 @@ def load_configs(config: Path | None, preset: str, cell: Path | None, reload: st
     return cfg, cell_cfg
 
 
+def load_cell_backend(backend: str, cell: Path | None, reload: str | None):
+    """For a ``--cell-backend`` other than ``sim``: (its factory, the cell config it gets: the ``--cell`` file as a
+    mapping, ``{}`` without one), or a BadParameter naming the problem."""
+    from harnesspick.config_io import read_mapping
+    from harnesspick.experiments.cells import CellBackendError, load_cell_factory
+
+    try:
+        factory = load_cell_factory(backend)
+    except CellBackendError as e:
+        raise typer.BadParameter(str(e), param_hint="'--cell-backend'") from None
+    if reload is not None:
+        raise typer.BadParameter(f"--reload configures the simulated cell; the cell backend {backend!r} refills its "
+                                 f"bin as it does (set it in its --cell file)", param_hint="'--reload'")
+    try:
+        cell_config = read_mapping(cell, "cell config") if cell else {}
+    except ValueError as e:
+        raise typer.BadParameter(str(e)) from None
+    return factory, cell_config
+
+
 def check_harness(harness: str) -> None:
     """A BadParameter naming the problem when ``harness`` is neither a preset nor a valid harness file."""
     from harnesspick.sim.harness import get_harness_spec
@@ -104,7 +137,9 @@ def check_harness(harness: str) -> None:
 
 @app.command("pick")
 def pick_command(
-    method: str = typer.Option("Ours-G", help="Lift-G, Circle-A, Ours-G, Ours-A or a registered method"),
+    method: str = typer.Option(
+        "Ours-G", help="Lift-G, Circle-A, Ours-G, Ours-A or a registered method (in code, or an installed package's"
+        " entry point of the group harnesspick.methods)"),
     attempts: int = typer.Option(3, "--attempts", "-N", min=1, help="number of attempts"),
     harness: str = typer.Option("medium", help="harness preset (medium, long) or a YAML/JSON file"),
     n: int = typer.Option(15, min=1, help="harnesses in the bin"),
@@ -120,26 +155,45 @@ def pick_command(
     preset: str = typer.Option("paper", help="paper or original (ignored with --config)"),
     cell: Path | None = typer.Option(
         None, help="simulated cell config YAML/JSON: the fields of CellConfig to change, e.g. 'robot: {grip_force:"
-        " 10}' or 'timestep: 0.004' (docs/simulation.md)"),
+        " 10}' or 'timestep: 0.004' (docs/simulation.md); with another --cell-backend, the mapping its factory gets"),
+    cell_backend: str = typer.Option(
+        "sim", "--cell-backend", help="the cell to run on: sim (the simulated cell), a name of the harnesspick.cells"
+        " entry-point group, or package.module:factory, a callable(harness, n, seed, cell_config) -> Cell"
+        " (harnesspick.devices.cell; docs/backends.md)"),
     out: Path | None = typer.Option(
         None, help="output folder: attempts.jsonl, its run settings, force plots [default: runs/pick/<method>-<task>-"
         "<harness><n>-seed<seed>]; rerunning into it resumes the run, with other settings is refused"),
     video: bool = typer.Option(False, help="also write a video per attempt (attempt_XXX.mp4, ~0.1 s per frame)"),
 ) -> None:
     """Run attempts (resuming an interrupted run in the same folder), print outcomes, write records and plots."""
-    from harnesspick.experiments.attempt import TASKS, RunSettingsMismatch
-    from harnesspick.policy.methods import available_methods
+    from harnesspick.experiments.run_settings import RunSettingsMismatch
+    from harnesspick.experiments.runner import TASKS, CellPosesMismatch
+    from harnesspick.policy.methods import MethodLoadError, available_methods, method_factory
 
     if method not in available_methods():
         raise typer.BadParameter(f"unknown method {method!r}; available: {', '.join(available_methods())}")
+    try:
+        method_factory(method)  # a plugin's method that does not load is named now, not mid-run
+    except MethodLoadError as e:
+        raise typer.BadParameter(str(e), param_hint="'--method'") from None
     if task not in TASKS:
         raise typer.BadParameter(f"task must be one of {', '.join(TASKS)}, got {task!r}")
-    check_harness(harness)
-    cfg, cell_cfg = load_configs(config, preset, cell, reload)
-    out = out or default_out(method, task, harness, n, seed, cell)
+    factory = None
+    if cell_backend == "sim":
+        check_harness(harness)
+        cfg, cell_cfg = load_configs(config, preset, cell, reload)
+    else:
+        make, cell_config = load_cell_backend(cell_backend, cell, reload)
+        cfg, _ = load_configs(config, preset, None, None)
+
+        def factory(h: str, k: int, s: int):
+            return make(h, k, s, cell_config)
+
+        cell_cfg = {"backend": cell_backend, "config": cell_config}  # what the run's settings record of the cell
+    out = out or default_out(method, task, harness, n, seed, cell, cell_backend)
     try:
         run_and_report(method, attempts, harness=harness, n=n, seed=seed, task=task, cfg=cfg, out=out, video=video,
-                       cell_cfg=cell_cfg)
-    except RunSettingsMismatch as e:  # refused before any attempt ran
+                       cell_cfg=cell_cfg, cell_factory=factory)
+    except (RunSettingsMismatch, CellPosesMismatch) as e:  # refused before any attempt ran
         console.print(f"[red]error:[/red] {e}")
         raise typer.Exit(2) from None

@@ -52,7 +52,7 @@ def demo_command(
         view_and_detect(cell, out / "grasps.png")
     cell.close()
     from harnesspick.cli.commands_pick import run_and_report
-    from harnesspick.experiments.attempt import discard_run
+    from harnesspick.experiments.runner import discard_run
 
     discard_run(out / "attempts.jsonl")  # a demo starts afresh
 

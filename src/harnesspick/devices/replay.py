@@ -181,7 +181,7 @@ class RecordedAttempt:
         depth_scale_m_per_unit: float = 1e-4,
     ) -> Path:
         """Write the attempt to ``folder`` (created; existing files of the same names are replaced)."""
-        from harnesspick.perception.depth_import import save_depth_png16
+        from harnesspick.devices.depth_png import save_depth_png16
 
         out = Path(folder)
         out.mkdir(parents=True, exist_ok=True)
@@ -216,7 +216,7 @@ class RecordedAttempt:
     @classmethod
     def load(cls, folder: str | Path) -> RecordedAttempt:
         """Read an attempt folder written by :meth:`save` (or by hand in the same format)."""
-        from harnesspick.perception.depth_import import depth_from_png16
+        from harnesspick.devices.depth_png import load_depth_png16
 
         d = Path(folder)
         mpath = d / "manifest.json"
@@ -258,7 +258,7 @@ class RecordedAttempt:
                     raise ReplayFormatError(f"{path}: npy depth must be float metres, got {depth.dtype}")
                 frames.append(DepthFrame(depth=depth.astype(np.float32), calibration=cal, t=t))
             elif enc == "png16":
-                frames.append(depth_from_png16(path, float(e["scale_m_per_unit"]), cal, t=t))
+                frames.append(load_depth_png16(path, float(e["scale_m_per_unit"]), cal, t=t))
             else:
                 raise ReplayFormatError(f"{mpath}: depth frame {i}: unknown encoding {enc!r}")
         return cls(
@@ -680,8 +680,11 @@ class ReplayGripper:
 class ReplayCell:
     """All replay devices on one clock and one event log.
 
-    ``camera``, ``force_sensor``, ``arms["right"|"left"]`` and ``grippers["right"|"left"]``; the force sensor
-    is on the right (main) arm as on the original cell. ``events`` is the chronological log of every command.
+    ``camera``, ``wrist_ft``, ``arms["right"|"left"]`` and ``grippers["right"|"left"]`` (and ``chest``, None: the
+    replay has no torso joint), named as in :class:`harnesspick.devices.cell.Cell`, so
+    :meth:`harnesspick.policy.closed_loop.Devices.of_cell` takes a replay cell as it takes any cell. The force
+    sensor is on the right (main) arm as on the original cell; its samples are the recorded ones, as the policy
+    reads them. ``events`` is the chronological log of every command.
     """
 
     def __init__(
@@ -697,7 +700,7 @@ class ReplayCell:
         self.clock = ReplayClock(attempt.t_start if t0 is None else t0)
         self.events: list[ReplayEvent] = []
         period = control_period_s or 1.0 / attempt.sample_rate_hz
-        self.force_sensor = ReplayForceSensor(attempt, self.clock, stale_after_s, events=self.events)
+        self.wrist_ft = ReplayForceSensor(attempt, self.clock, stale_after_s, events=self.events)
         self.camera = ReplayDepthCamera(attempt, self.clock, events=self.events) if attempt.depth_frames else None
         kw = dict(arm_kwargs or {})
         self.arms = {
@@ -707,6 +710,7 @@ class ReplayCell:
         self.grippers = {
             side: ReplayGripper(f"{side}_gripper", self.clock, events=self.events) for side in ("right", "left")
         }
+        self.chest = None
 
     @classmethod
     def load(cls, folder: str | Path, **kw: Any) -> ReplayCell:
@@ -714,6 +718,11 @@ class ReplayCell:
         return cls(RecordedAttempt.load(folder), **kw)
 
     def now(self) -> float:
+        return self.clock.now()
+
+    @property
+    def time(self) -> float:
+        """The replay clock (s), as :attr:`harnesspick.devices.cell.Cell.time`."""
         return self.clock.now()
 
     def summary(self) -> list[str]:

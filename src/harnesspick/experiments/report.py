@@ -9,7 +9,7 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
-from harnesspick.experiments.attempt import summarize
+from harnesspick.experiments.summary import summarize
 
 
 def write_summary(path: str | Path, records: Sequence[dict], settings: dict | None = None) -> Path:
@@ -23,7 +23,7 @@ def write_summary(path: str | Path, records: Sequence[dict], settings: dict | No
 
 def save_tuning_plot(path: str | Path, records: Sequence[dict], title: str = "") -> Path:
     """F_stop and F_fail in force after each attempt (Algorithm 2's online tuning), with each attempt's F_z^t marked
-    by the outcome the ground truth gives (one harness delivered or not)."""
+    by the outcome the ground truth gives (one harness delivered or not; a cell without ground truth: unjudged)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -40,8 +40,10 @@ def save_tuning_plot(path: str | Path, records: Sequence[dict], title: str = "")
                                   ("f_fail", "F_fail", dict(color="tab:red", ls="--"))):
             y = [recs[0]["thresholds_before"][key]] + [r["thresholds_after"][key] for r in recs]
             ax.step(x0, y, where="post", label=label, lw=1.5, **style)
-        for ok, marker, label in ((True, "o", "F_z^t, success"), (False, "x", "F_z^t, failure")):
-            pts = [(r["attempt"], f) for r in recs if r["truth"]["success"] == ok for f in (r.get("fz_t") or [])]
+        for ok, marker, label in ((True, "o", "F_z^t, success"), (False, "x", "F_z^t, failure"),
+                                  (None, "+", "F_z^t, no ground truth")):
+            pts = [(r["attempt"], f) for r in recs if (r["truth"] or {}).get("success") == ok
+                   for f in (r.get("fz_t") or [])]
             if pts:
                 ax.scatter(*zip(*pts, strict=True), marker=marker, s=18, color="tab:blue", label=label, zorder=3)
         ax.legend(loc="upper right", fontsize=7)

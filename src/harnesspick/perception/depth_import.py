@@ -23,16 +23,18 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
-import cv2
 import numpy as np
 
+from harnesspick.devices.depth_png import (  # noqa: F401 - save_depth_png16: re-exported
+    DepthImportError,
+    check_calibration,
+    load_depth_png16,
+    read_image,
+    save_depth_png16,
+)
 from harnesspick.devices.interfaces import CameraCalibration, DepthFrame
 
 Frame = Literal["camera", "base"]
-
-
-class DepthImportError(ValueError):
-    """Depth input of the wrong type, shape or content."""
 
 
 @dataclass(frozen=True)
@@ -74,16 +76,6 @@ def crop_frame(frame: DepthFrame, roi: BinROI) -> DepthFrame:
     roi.check(w, h)
     d = frame.depth[roi.top : roi.bottom, roi.left : roi.right].copy()
     return DepthFrame(depth=d, calibration=crop_calibration(frame.calibration, roi), t=frame.t)
-
-
-def _check_calibration(cal: CameraCalibration, width: int, height: int) -> None:
-    if not isinstance(cal, CameraCalibration):
-        raise DepthImportError(f"calibration must be a CameraCalibration, got {type(cal).__name__}")
-    if (cal.width, cal.height) != (width, height):
-        raise DepthImportError(f"calibration is for {cal.width}x{cal.height} but the image is {width}x{height}")
-    e = np.asarray(cal.extrinsic)
-    if e.shape != (4, 4) or not np.all(np.isfinite(e)):
-        raise DepthImportError(f"calibration extrinsic must be a finite 4x4 matrix, got shape {e.shape}")
 
 
 def _check_points(points: np.ndarray, ndim: int, what: str) -> np.ndarray:
@@ -159,7 +151,7 @@ def depth_from_organized_cloud(
             raise DepthImportError("give a calibration, or an extrinsic to fit the intrinsics from the cloud")
         ext = np.asarray(extrinsic, dtype=float)
     else:
-        _check_calibration(calibration, w, h)
+        check_calibration(calibration, w, h)
         ext = np.asarray(calibration.extrinsic, dtype=float)
     missing = ~np.isfinite(p).all(axis=-1) | (np.abs(p).sum(axis=-1) == 0)
     p_cam = _to_camera(p, frame, ext)
@@ -193,7 +185,7 @@ def depth_from_points(
     """
     if not isinstance(calibration, CameraCalibration):
         raise DepthImportError("an unorganised cloud needs a CameraCalibration to project it")
-    _check_calibration(calibration, calibration.width, calibration.height)
+    check_calibration(calibration, calibration.width, calibration.height)
     p = _check_points(points, 2, "point cloud") * float(scale)
     p_cam = _to_camera(p, frame, np.asarray(calibration.extrinsic))
     with np.errstate(invalid="ignore"):
@@ -212,18 +204,6 @@ def depth_from_points(
     return crop_frame(out, roi) if roi is not None else out
 
 
-def _read_image(src: str | Path | np.ndarray) -> np.ndarray:
-    if isinstance(src, np.ndarray):
-        return src
-    p = Path(src)
-    if not p.is_file():
-        raise FileNotFoundError(f"depth image not found: {p}")
-    img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise DepthImportError(f"{p}: not a readable image")
-    return img
-
-
 def depth_from_png16(
     src: str | Path | np.ndarray,
     scale_m_per_unit: float,
@@ -233,41 +213,14 @@ def depth_from_png16(
     roi: BinROI | None = None,
     t: float = 0.0,
 ) -> DepthFrame:
-    """A depth frame from a 16-bit single-channel depth PNG: depth = value * ``scale_m_per_unit``.
+    """A depth frame from a 16-bit single-channel depth PNG: depth = value * ``scale_m_per_unit``
+    (:func:`~harnesspick.devices.depth_png.load_depth_png16`), cropped to ``roi`` if given.
 
     ``invalid_value`` (default 0) marks no return. 8-bit or multi-channel images are rejected: an 8-bit
     image is a normalised visualisation, not metric depth (see :func:`depth_from_height_png8`).
     """
-    img = _read_image(src)
-    if img.dtype != np.uint16:
-        raise DepthImportError(
-            f"a depth PNG must be 16-bit (uint16), got {img.dtype}"
-            + ("; 8-bit images hold no metric depth, use depth_from_height_png8" if img.dtype == np.uint8 else "")
-        )
-    if img.ndim != 2:
-        raise DepthImportError(f"a depth PNG must have one channel, got shape {img.shape}")
-    if not (np.isfinite(scale_m_per_unit) and scale_m_per_unit > 0):
-        raise DepthImportError(f"scale_m_per_unit must be positive, got {scale_m_per_unit}")
-    h, w = img.shape
-    _check_calibration(calibration, w, h)
-    depth = img.astype(np.float32) * np.float32(scale_m_per_unit)
-    depth[img == invalid_value] = np.nan
-    out = DepthFrame(depth=depth, calibration=calibration, t=t)
+    out = load_depth_png16(src, scale_m_per_unit, calibration, invalid_value=invalid_value, t=t)
     return crop_frame(out, roi) if roi is not None else out
-
-
-def save_depth_png16(path: str | Path, depth: np.ndarray, scale_m_per_unit: float) -> None:
-    """Write metric depth (NaN = no return -> 0) as a 16-bit PNG; raises if a depth does not fit."""
-    d = np.asarray(depth, dtype=np.float64)
-    if d.ndim != 2:
-        raise DepthImportError(f"depth must be 2-D, got shape {d.shape}")
-    units = np.rint(np.where(np.isfinite(d), d, 0.0) / scale_m_per_unit)
-    if units.min() < 0 or units.max() > 65535:
-        raise DepthImportError(f"depth out of range for 16 bits at {scale_m_per_unit} m/unit")
-    if np.any(np.isfinite(d) & (units == 0)):
-        raise DepthImportError("a valid depth rounds to 0, which means 'no return'")
-    if not cv2.imwrite(str(path), units.astype(np.uint16)):
-        raise DepthImportError(f"could not write {path}")
 
 
 def nominal_topdown_calibration(
@@ -305,7 +258,7 @@ def depth_from_height_png8(
     (default :func:`nominal_topdown_calibration`). Black is the bin floor (``black_is_floor``) or no return.
     3-channel images with equal channels are accepted.
     """
-    img = _read_image(src)
+    img = read_image(src)
     if img.dtype != np.uint8:
         raise DepthImportError(f"an 8-bit height image must be uint8, got {img.dtype}")
     if img.ndim == 3:
@@ -321,7 +274,7 @@ def depth_from_height_png8(
         raise DepthImportError(f"z_range must be (low, high) with low < high, got {z_range}")
     h, w = img.shape
     cal = calibration or nominal_topdown_calibration(w, h)
-    _check_calibration(cal, w, h)
+    check_calibration(cal, w, h)
     e = np.asarray(cal.extrinsic, dtype=float)
     if e[2, 2] > -0.95:
         raise DepthImportError("depth_from_height_png8 needs a (near) top-down camera: camera +z along base -z")
@@ -337,7 +290,7 @@ def height_map(frame: DepthFrame) -> np.ndarray:
     """Base-frame height (m) of every pixel of a depth frame (NaN where depth is NaN)."""
     c = frame.calibration
     h, w = frame.depth.shape
-    _check_calibration(c, w, h)
+    check_calibration(c, w, h)
     v, u = np.mgrid[0:h, 0:w].astype(np.float64)
     d = frame.depth.astype(np.float64)
     p = np.stack([(u - c.cx) / c.fx * d, (v - c.cy) / c.fy * d, d], axis=-1)

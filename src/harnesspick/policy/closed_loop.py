@@ -66,11 +66,13 @@ class Devices:
 
     @classmethod
     def of_cell(cls, cell: Any) -> Devices:
-        """The device views of a :class:`harnesspick.sim.cell.SimCell` (no ground truth). The wrist sensor is
-        gravity-compensated with the hand's mass and centre of mass (``devices.gravity``), so Fz stays the vertical
-        load while the lift tilts the hand."""
-        r = cell.robot
-        return cls(r.right, r.right_gripper, cell.wrist_ft, r.left, r.left_gripper, r.chest)
+        """The device views of a :class:`harnesspick.devices.cell.Cell` (no ground truth): ``arms["right"]`` and
+        ``grippers["right"]`` with ``wrist_ft`` as the main arm, ``arms["left"]`` / ``grippers["left"]`` (where the
+        cell has them) as the support, and ``chest``. The simulated cell's ``wrist_ft`` is gravity-compensated with
+        the hand's mass and centre of mass (``devices.gravity``), so Fz stays the vertical load while the lift tilts
+        the hand."""
+        arms, grippers = cell.arms, cell.grippers
+        return cls(arms["right"], grippers["right"], cell.wrist_ft, arms.get("left"), grippers.get("left"), cell.chest)
 
 
 @dataclass

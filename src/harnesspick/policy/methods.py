@@ -17,6 +17,10 @@ Add a method::
     @register_method("My-X", "what it does")
     def make_my_x(cfg, ranker):  # returns a PickingMethod
         ...
+
+or, from an installed package, without importing it first: an entry point of the group ``harnesspick.methods``
+(``[project.entry-points."harnesspick.methods"]`` ``My-X = "my_package.methods:make_my_x"`` in its
+``pyproject.toml``); :func:`available_methods` lists it and :func:`make_method` loads it on first use.
 """
 
 from __future__ import annotations
@@ -142,16 +146,57 @@ def register_method(name: str, description: str = "") -> Callable[[MethodFactory
     return deco
 
 
+METHODS_GROUP = "harnesspick.methods"
+"""Entry-point group of methods from installed packages: ``name = "package.module:factory"``, the factory as for
+:func:`register_method`. Names registered in code (the built-ins among them) take precedence."""
+
+
+class MethodLoadError(KeyError):
+    """An unknown method name, or a plugin's method that cannot be loaded (the message says why)."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+def _plugin_methods() -> dict[str, Any]:
+    """Entry points of :data:`METHODS_GROUP` whose names are not registered in code."""
+    from importlib.metadata import entry_points
+
+    return {ep.name: ep for ep in entry_points(group=METHODS_GROUP) if ep.name not in _REGISTRY}
+
+
 def available_methods() -> dict[str, str]:
-    """Registered method names and their descriptions."""
-    return {k: v[0] for k, v in _REGISTRY.items()}
+    """Registered method names and their descriptions, then those of the ``harnesspick.methods`` entry points."""
+    out = {k: v[0] for k, v in _REGISTRY.items()}
+    for name, ep in _plugin_methods().items():
+        dist = getattr(ep, "dist", None)
+        out[name] = f"plugin {ep.value}" + (f" ({dist.name})" if dist is not None else "")
+    return out
+
+
+def method_factory(name: str) -> MethodFactory:
+    """The factory of a registered method, loading (and registering) a plugin's on first use. Raises
+    :class:`MethodLoadError` for an unknown name or a plugin entry point that does not load to a callable."""
+    if name in _REGISTRY:
+        return _REGISTRY[name][1]
+    ep = _plugin_methods().get(name)
+    if ep is None:
+        raise MethodLoadError(f"unknown method {name!r}; available: {', '.join(available_methods())}")
+    try:
+        factory = ep.load()
+    except Exception as e:  # noqa: BLE001 - any failure while importing the plugin
+        raise MethodLoadError(f"method {name!r} (entry point {ep.value}) cannot be loaded: "
+                              f"{type(e).__name__}: {e}") from None
+    if not callable(factory):
+        raise MethodLoadError(f"method {name!r} (entry point {ep.value}) is not callable (a {type(factory).__name__})")
+    _REGISTRY[name] = (available_methods()[name], factory)
+    return factory
 
 
 def make_method(name: str, cfg: PolicyConfig | None = None, ranker: Ranker | None = None) -> PickingMethod:
-    """Build a registered method (``ranker`` None: the FGE-order stand-in for "-A" methods)."""
-    if name not in _REGISTRY:
-        raise KeyError(f"unknown method {name!r}; available: {', '.join(_REGISTRY)}")
-    return _REGISTRY[name][1](cfg or PolicyConfig(), ranker)
+    """Build a registered method (``ranker`` None: the FGE-order stand-in for "-A" methods); a name of the
+    ``harnesspick.methods`` entry-point group is loaded on first use."""
+    return method_factory(name)(cfg or PolicyConfig(), ranker)
 
 
 @register_method("Lift-G", "FGE grasp, lift, transport; no feedback")

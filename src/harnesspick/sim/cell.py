@@ -6,8 +6,9 @@
 >>> cell.ft.latest().fz                             # ForceTorqueSensor
 >>> cell.truth.locations()                          # ground truth, for evaluation only
 
-The policy sees only ``arms``, ``grippers``, ``ft`` and ``camera`` (the device interfaces); ``truth``,
-``sim`` and ``reset`` are for experiments and tests.
+The policy sees only ``arms``, ``grippers``, ``wrist_ft``, ``chest`` and ``camera`` (the device interfaces);
+``truth``, ``sim`` and ``reset`` are for experiments and tests. :class:`SimCell` is a
+:class:`harnesspick.devices.cell.Cell`: the run loop uses it only through that protocol's members.
 """
 
 from __future__ import annotations
@@ -118,7 +119,7 @@ class SimCell:
         sb = fill_bin(spec, n, seed, cfg.layout, cfg.fill, cache_dir, pour=pour)
         return cls(sb, cfg)
 
-    # --- device views for the policy ---
+    # --- device views for the policy (the Cell protocol's) ---
     @property
     def arms(self):
         return {"left": self.robot.left, "right": self.robot.right}
@@ -126,6 +127,53 @@ class SimCell:
     @property
     def grippers(self):
         return {"left": self.robot.left_gripper, "right": self.robot.right_gripper}
+
+    @property
+    def chest(self):
+        return self.robot.chest
+
+    @property
+    def poses(self) -> None:
+        """None: the policy config's poses are this cell's (``CellPoses``' defaults are the default layout)."""
+        return None
+
+    # --- what a run needs between attempts (the Cell protocol's) ---
+    @property
+    def time(self) -> float:
+        """Simulated time (s)."""
+        return self.sim.time
+
+    def hold(self, duration: float = 0.0) -> None:
+        """Keep every servo at its setpoint and simulate ``duration`` s (:meth:`SimRobot.hold`)."""
+        self.robot.hold(duration)
+
+    def get_state(self) -> np.ndarray:
+        """The full physics state (:meth:`Simulation.get_state`)."""
+        return self.sim.get_state()
+
+    def set_state(self, state: np.ndarray) -> None:
+        self.sim.set_state(state)
+
+    @property
+    def bin_stats(self) -> dict:
+        """How the current bin was made (:attr:`SettledBin.stats`: ``source``, ``poured_again`` after a reload...)."""
+        return self.bin.stats
+
+    def refill_seed(self, run_seed: int, attempt: int) -> int | None:
+        """With ``fill.reload_mode = "repour"`` the seed of the fresh bin of the same count a standard run of
+        ``run_seed`` refills with after ``attempt`` (:func:`~harnesspick.sim.bin_filling.refill_seed`: the shipped
+        pool's next where the package ships bins of this harness and count); with ``"return"`` None (:meth:`reload`
+        in place)."""
+        if self.cfg.fill.reload_mode != "repour":
+            return None
+        from harnesspick.sim.bin_filling import refill_seed
+
+        return refill_seed(self.harness, self.n, run_seed, attempt, self.cfg.layout, self.cfg.fill)
+
+    # --- ground truth (the Cell protocol's ``truth``, ``held``, ``slipped``) ---
+    def slipped(self, side: str = "right") -> bool:
+        """Whether the gripper's grasp constraint slipped since its last grasp (ground truth)."""
+        return bool(self.robot.gripper(side).slipped)
 
     # --- evaluation helpers ---
     def finger_geoms(self, side: str) -> list[np.ndarray]:

@@ -1,0 +1,92 @@
+"""One picking attempt as a record (a JSON object; N attempts = a JSONL file) and reading records back.
+
+A record holds the grasp, every primitive with its parameters and result, the force stream, the thresholds before
+and after tuning, the policy's outcome and decisions, and -- from the cell's ground truth, which the policy never
+sees -- how many harnesses reached the goal bin and the failure mode (:mod:`harnesspick.experiments.outcomes`). A
+cell without ground truth (a real one) gets ``"truth": null`` and a ``truth_note`` saying so: its records carry the
+policy's own outcome, no success.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from harnesspick.experiments.outcomes import TruthTracker, classify
+from harnesspick.policy.closed_loop import AttemptResult, Devices
+from harnesspick.policy.methods import PickingMethod
+from harnesspick.sim.engine import SimulationDiverged
+
+RECORD_VERSION = 1
+NO_TRUTH_NOTE = ("the cell has no ground truth: harnesses delivered, success and failure mode are not computed; "
+                 "'outcome' is what the policy believes")
+
+
+def attempt_record(
+    method: PickingMethod, cell: Any, index: int, meta: dict | None = None
+) -> tuple[dict, AttemptResult]:
+    """Run one attempt of ``method`` on ``cell`` (a :class:`~harnesspick.devices.cell.Cell`) and build its record."""
+    has_truth = cell.truth is not None
+    tracker = TruthTracker(cell) if has_truth else None
+    before = list(cell.truth.locations()) if has_truth else None
+    t_wall, t_sim = time.perf_counter(), cell.time
+    diverged = False
+    try:
+        res = method.attempt(Devices.of_cell(cell), cell.camera, tracker)
+    except Exception as e:  # noqa: BLE001 - a crashing attempt is a record, not a lost run
+        diverged = isinstance(e, SimulationDiverged)
+        res = AttemptResult(outcome="diverged" if diverged else "error", message=f"{type(e).__name__}: {e}")
+        res.thresholds_before = res.thresholds_after = method.tuner.snapshot()
+    truth: dict | None = None  # stays None without ground truth
+    if diverged:  # MuJoCo reset the state: nothing after this point describes the bin
+        truth = _truth(0, "diverged", f"the simulation diverged: {res.message}", before, None, tracker)
+    elif tracker is not None:
+        cell.hold(0.5)
+        after = list(cell.truth.locations())
+        n_goal, mode, why = classify(before or [], after, tracker.events, res.outcome)
+        truth = _truth(n_goal, mode, why, before, after, tracker)
+    rec = {
+        "version": RECORD_VERSION, "attempt": index, "method": method.name,
+        "ranker": method.ranker.name if method.ranker else None, **(meta or {}),
+        **res.as_dict(),
+        "truth": truth,
+    }
+    if truth is None:
+        rec["truth_note"] = NO_TRUTH_NOTE
+    rec["wall_s"] = time.perf_counter() - t_wall
+    rec["sim_s"] = cell.time - t_sim
+    return rec, res
+
+
+def _truth(n_goal: int, mode: str | None, why: str, before: list[str] | None, after: list[str] | None,
+           tracker: TruthTracker | None) -> dict:
+    return {"n_goal": n_goal, "success": n_goal == 1, "failure_mode": mode, "explanation": why,
+            "locations_before": before, "locations_after": after,
+            "events": tracker.events if tracker is not None else []}
+
+
+def read_records(path: str | Path) -> list[dict]:
+    """Finished records of a JSONL file (a truncated last line from a kill is ignored)."""
+    p = Path(path)
+    if not p.exists():
+        return []
+    out = []
+    for line in p.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return out
+
+
+def jsonable(x: Any) -> Any:
+    """``json.dumps(..., default=jsonable)``: numpy arrays and scalars as lists and numbers."""
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")

@@ -1,0 +1,30 @@
+"""Statistics of a set of attempt records: success rate with its confidence interval, failure modes, primitives."""
+
+from __future__ import annotations
+
+
+def summarize(records: list[dict]) -> dict:
+    """Success rate with its 95 % Wilson score interval (30 attempts at 73 % span 56-86 %), failure modes and
+    primitive counts of a set of records. Records without ground truth (``"truth": null``, a real cell) count in
+    ``attempts`` and the primitive counts but not in the success rate; ``without_truth`` then says how many."""
+    n_all = len(records)
+    judged = [r for r in records if r["truth"] is not None]
+    n = len(judged)
+    ok = sum(1 for r in judged if r["truth"]["success"])
+    modes: dict[str, int] = {}
+    for r in judged:
+        m = r["truth"]["failure_mode"]
+        if m:
+            modes[m] = modes.get(m, 0) + 1
+    ci = [float("nan"), float("nan")]
+    if n:
+        from scipy.stats import binomtest
+
+        w = binomtest(ok, n).proportion_ci(confidence_level=0.95, method="wilson")
+        ci = [float(w.low), float(w.high)]
+    out = {"attempts": n_all, "successes": ok, "success_rate": ok / n if n else float("nan"), "success_ci95": ci,
+           "failure_modes": modes, "swings": sum(r["n_swing"] for r in records),
+           "regrasps": sum(r["n_regrasp"] for r in records), "circles": sum(r["n_circle"] for r in records)}
+    if n < n_all:
+        out["without_truth"] = n_all - n
+    return out
