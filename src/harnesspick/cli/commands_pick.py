@@ -178,7 +178,7 @@ def pick_command(
         raise typer.BadParameter(str(e), param_hint="'--method'") from None
     if task not in TASKS:
         raise typer.BadParameter(f"task must be one of {', '.join(TASKS)}, got {task!r}")
-    factory = None
+    cell_factory = None  # the simulated cell: run_attempts builds it from cell_cfg
     if cell_backend == "sim":
         check_harness(harness)
         cfg, cell_cfg = load_configs(config, preset, cell, reload)
@@ -186,14 +186,15 @@ def pick_command(
         make, cell_config = load_cell_backend(cell_backend, cell, reload)
         cfg, _ = load_configs(config, preset, None, None)
 
-        def factory(h: str, k: int, s: int):
+        def build(h: str, k: int, s: int):
             return make(h, k, s, cell_config)
 
+        cell_factory = build
         cell_cfg = {"backend": cell_backend, "config": cell_config}  # what the run's settings record of the cell
     out = out or default_out(method, task, harness, n, seed, cell, cell_backend)
     try:
         run_and_report(method, attempts, harness=harness, n=n, seed=seed, task=task, cfg=cfg, out=out, video=video,
-                       cell_cfg=cell_cfg, cell_factory=factory)
+                       cell_cfg=cell_cfg, cell_factory=cell_factory)
     except (RunSettingsMismatch, CellPosesMismatch) as e:  # refused before any attempt ran
         console.print(f"[red]error:[/red] {e}")
         raise typer.Exit(2) from None
