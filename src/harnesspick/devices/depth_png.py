@@ -12,10 +12,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from harnesspick.devices.errors import InputError
 from harnesspick.devices.interfaces import CameraCalibration, DepthFrame
 
 
-class DepthImportError(ValueError):
+class DepthImportError(InputError):
     """Depth input of the wrong type, shape or content."""
 
 

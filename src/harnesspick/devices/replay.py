@@ -33,6 +33,7 @@ from typing import Any, Literal
 import numpy as np
 
 from harnesspick.devices.dynpick import StaleDataError
+from harnesspick.devices.errors import InputError
 from harnesspick.devices.interfaces import (
     ArmSide,
     CameraCalibration,
@@ -70,7 +71,7 @@ NEXTAGE_INITIAL_DEG: dict[str, tuple[float, ...]] = {
 }
 
 
-class ReplayFormatError(ValueError):
+class ReplayFormatError(InputError):
     """A recorded-attempt folder that does not match the format."""
 
 

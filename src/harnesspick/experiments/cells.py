@@ -19,13 +19,14 @@ from collections.abc import Callable
 from typing import Any
 
 from harnesspick.devices.cell import Cell
+from harnesspick.devices.errors import InputError
 
 CELLS_GROUP = "harnesspick.cells"
 SIM = "sim"
 CellFactory = Callable[[str, int, int, Any], Cell]
 
 
-class CellBackendError(ValueError):
+class CellBackendError(InputError):
     """A ``--cell-backend`` value that names no usable cell factory (the message says why)."""
 
 

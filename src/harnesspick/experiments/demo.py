@@ -78,8 +78,8 @@ def pick_and_lift(cell, out_dir: str | Path, f_stop: float | None = None, cfg: P
     """One grasp-and-lift on ``cell`` (a :class:`harnesspick.sim.cell.SimCell`) as the closed loop does them (the
     policy config's grasp and lift, default ``PolicyConfig()``; ``f_stop`` overrides its initial F_stop, N), outputs
     written to ``out_dir``."""
+    from harnesspick.experiments.force_plot import save_force_plot
     from harnesspick.policy.closed_loop import lift_to_pose
-    from harnesspick.sim.plots import save_force_plot
 
     cfg = cfg or PolicyConfig()
     f_stop = cfg.thresholds.f_stop if f_stop is None else f_stop

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from harnesspick.devices.errors import InputError
 from harnesspick.experiments.records import read_records
 from harnesspick.policy.config import PolicyConfig
 
@@ -82,7 +83,7 @@ def read_run_settings(out: str | Path) -> dict | None:
     return json.loads(p.read_text())["settings"] if p.exists() else None
 
 
-class RunSettingsMismatch(ValueError):
+class RunSettingsMismatch(InputError):
     """A rerun into a file that holds attempts of a run with other settings."""
 
 

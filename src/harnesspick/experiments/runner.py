@@ -33,6 +33,7 @@ from typing import Any, Literal, get_args
 
 import numpy as np
 
+from harnesspick.devices.errors import InputError
 from harnesspick.experiments.checkpoint import Checkpoint
 from harnesspick.experiments.records import attempt_record, jsonable
 from harnesspick.experiments.run_settings import check_run, settings_path
@@ -45,7 +46,7 @@ Task = Literal["standard", "emptying", "fresh"]
 TASKS: tuple[str, ...] = get_args(Task)
 
 
-class CellPosesMismatch(ValueError):
+class CellPosesMismatch(InputError):
     """The cell's geometry (:attr:`~harnesspick.devices.cell.Cell.poses`) differs from the policy config's."""
 
 
@@ -153,7 +154,7 @@ def run_attempts(
         if video is not None and video_path is not None:
             rec["video"] = str(video_path)
         if plot_dir is not None:
-            from harnesspick.sim.plots import save_force_plot
+            from harnesspick.experiments.force_plot import save_force_plot
 
             pth = Path(plot_dir) / f"attempt_{i:03d}.png"
             n_goal = rec["truth"]["n_goal"] if rec["truth"] is not None else "unknown"

@@ -31,6 +31,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from harnesspick.devices.errors import HarnesspickError
 from harnesspick.devices.interfaces import DepthCamera
 from harnesspick.perception.bin_roi import bin_roi, crop_frame
 from harnesspick.perception.depth_image import HeightMap, floor_above, height_map_from_frame
@@ -151,7 +152,7 @@ METHODS_GROUP = "harnesspick.methods"
 :func:`register_method`. Names registered in code (the built-ins among them) take precedence."""
 
 
-class MethodLoadError(KeyError):
+class MethodLoadError(HarnesspickError, KeyError):
     """An unknown method name, or a plugin's method that cannot be loaded (the message says why)."""
 
     def __str__(self) -> str:

@@ -1,4 +1,4 @@
-"""Force plots (Matplotlib, headless)."""
+"""The wrist force plot of an attempt (Matplotlib, headless): Fx, Fy, Fz over time with F_stop and F_fail."""
 
 from __future__ import annotations
 
