@@ -61,7 +61,8 @@ class ThresholdConfig(_Model):
 
 
 class CellPoses(_Model):
-    """Cell geometry and poses the policy needs (WAIST frame). Defaults: the simulated cell."""
+    """Cell geometry and poses the policy needs (WAIST frame). Defaults: the simulated cell; how each was chosen and
+    measured is in docs/closed-loop.md, "Where the poses come from"."""
 
     main_bin_center: Vec3 = (0.30, -0.08, -0.20)
     main_bin_size: Vec3 = (0.30, 0.56, 0.18)
@@ -70,57 +71,35 @@ class CellPoses(_Model):
     safe_clearance: float = Field(0.10, description="approach height above the main bin rim")
     pile_ceiling: float = Field(
         0.06, gt=0,
-        description="in the policy's height map, heights more than this above the main bin rim are set to the floor,"
-        " as the original's depth band did (original-code-facts sec. 6.4): the pile stands at most a few cm above the"
-        " rim (0.215 m in a 0.18 m bin, measured), while the robot's right arm, which the camera sees over the bin's"
-        " corner, stands 0.33-0.39 m above the floor",
+        description="height-map cap above the main bin rim (m): higher pixels (the robot's arm) count as floor",
     )
     wall_clearance: float = Field(
         0.05, gt=0,
-        description="grasps keep the TCP this far inside the main bin walls at the floor (further up, where the hand"
-        " body is, the margin grows as the camera rays converge). Measured with bench/bench_grasp.py on eight"
-        " 15-medium bins, top 5 grasps: 0.05 m -> 22 of 24 reachable grasps held, 3 unreachable, first grasp held"
-        " in 7 of 8 bins; 0.065 m -> 8 of 10, 2 unreachable, one bin without a grasp",
+        description="grasps keep the TCP this far inside the main bin walls at the floor (m)",
     )
     lift_height: float = Field(
         0.35,
-        description="TCP z after the lift (Algorithm 1's 'Lift'), 0.55 m above the main bin floor like the original's"
-        " lift to z 0.600 (original-code-facts sec. 3). Reached with the tool tilted by lift_tilt: tool down, the"
-        " simulated arm's hand enters its own elbow above z 0.10-0.12 here (sim.self_collision). Measured with"
-        " `python bench/bench_posture.py --x 0.42 --y -0.15 --z 0.35 --tilt 55`: every yaw reachable, >= 31 mm hand"
-        " clearance through the swing and spin",
+        description="TCP z after the lift (m), 0.55 m above the main bin floor, reached with the tool tilted",
     )
     lift_xy: tuple[float, float] = Field(
         (0.42, -0.15),
-        description="the lift ends here, above the main bin's far half (the original lifted to x 0.50 near the"
-        " middle of its bin): further out the arm is less folded and reaches higher",
+        description="TCP (x, y) the lift ends at (m), above the main bin's far half",
     )
     lift_tilt: float = Field(
         0.96, ge=0.0, lt=1.4,
-        description="tool tilt (rad, 55 deg) at the lift pose, tool tip away from the robot; Fz is then read"
-        " gravity-compensated (devices.gravity), so it stays the vertical load. 45 deg left 16 mm clearance at z"
-        " 0.32, 50 deg 23 mm at 0.35, 55 deg 31 mm (bench_posture)",
+        description="tool tilt (rad) at the lift pose, tool tip away from the robot; Fz is read gravity-compensated",
     )
     transport: Vec3 = Field(
         (0.12, -0.64, 0.20),
-        description="TCP over the goal bin's far half at the end of Transport, 0.50 m above its floor: reached tool"
-        " down with >= 33 mm hand clearance for 6 of 9 yaws (the move may roll the tool about its axis). Lower (0.12 m"
-        " over the centre), the tail of a harness held near its end stayed draped over the main bin's wall and landed"
-        " between the bins",
+        description="TCP over the goal bin's far half at the end of Transport (m), chest frame",
     )
     transport_chest_yaw: float = Field(
         -math.pi / 4, ge=-math.pi / 2, le=math.pi / 2,
-        description="chest yaw (rad) at the end of Transport: the arm reaches ``transport`` (chest frame), then the"
-        " chest turns by this, carrying the TCP to Rz(yaw) transport = (-0.37, -0.54, 0.20) over the goal bin, 0.58 m"
-        " from the main bin's nearest rim. With the chest fixed (0), the goal bin could stand only 6 cm from the main"
-        " bin (the arm reaches nothing further out), and a harness held off-centre kept its tail draped over the main"
-        " bin's wall: the dominant failure of every method (docs/closed-loop.md). 0 = no chest turn",
+        description="chest yaw (rad) at the end of Transport (0: no chest turn)",
     )
     put_height: float = Field(
         -0.10,
-        description="TCP z where the harness is released: 8 cm above the goal bin rim, so a hanging harness is lowered"
-        " onto the bin floor and coils there before the jaws open (released from 0.02 m, 0.38 m above the floor, a"
-        " harness bounced partly out of the bin)",
+        description="TCP z where the harness is released over the goal bin (m)",
     )
     put_back_height: float = Field(0.05, description="TCP z where a put-back releases over the main bin")
 

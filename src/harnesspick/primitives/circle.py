@@ -35,9 +35,8 @@ class CircleConfig(ConfigModel):
     speed: float = Field(0.6, gt=0, le=1)
     start_xy: tuple[float, float] = Field(
         (0.45, -0.15),
-        description="TCP (x, y) the helix starts from, tool tilted by poses.lift_tilt: 3 cm further out than the lift"
-        " point, where the full helix is reachable for every yaw (9 of 9, >= 32 mm hand clearance, measured with the"
-        " robot's IK along the helix); started at the lift point (0.42, -0.15) only 2 of 9 yaws reached it all",
+        description="TCP (x, y) the helix starts from (m), tool tilted by poses.lift_tilt (docs/closed-loop.md,"
+        " 'Where the poses come from')",
     )
     default_action: int = Field(4, ge=0, le=6, description="action of the FGE-order stand-in (4 = full + spin)")
 
