@@ -11,7 +11,6 @@ from harnesspick.devices.interfaces import WrenchSample
 from harnesspick.primitives.guards import ForceGuard
 from harnesspick.signals.force import (
     FlatTestConfig,
-    FzStream,
     InvalidForceError,
     first_crossing,
     fz_stays_flat,
@@ -342,35 +341,6 @@ class _ScriptedSensor:
 
     def read_since(self, t):
         return [s for s in self.samples[: self.n] if s.t > t]
-
-
-def test_fz_stream_tares_at_grasp_time():
-    s = _ScriptedSensor([0.5] * 20 + [0.5, 0.7, 1.5])
-    s.advance(20)
-    stream = FzStream(s)
-    assert stream.tare(window_s=1.0) == pytest.approx(0.5)
-    s.advance(3)
-    got = stream.update()
-    np.testing.assert_allclose([v for _, v in got], [0.0, 0.2, 1.0])
-    np.testing.assert_allclose(stream.fz, [0.0, 0.2, 1.0])
-
-
-def test_fz_stream_never_duplicates_with_inclusive_read_since():
-    """Some backends return samples with t >= since (inclusive); the stream must not count one twice."""
-
-    class Inclusive(_ScriptedSensor):
-        def read_since(self, t):
-            return [s for s in self.samples[: self.n] if s.t >= t]
-
-    s = Inclusive([0.0] * 20 + [1.0, 2.0, 3.0])
-    s.advance(20)
-    stream = FzStream(s)
-    stream.tare()
-    for _ in range(3):
-        s.advance(1)
-        stream.update()
-        stream.update()
-    np.testing.assert_allclose(stream.fz, [1.0, 2.0, 3.0])
 
 
 def test_force_guard_stops_on_the_first_sample_over_f_stop():

@@ -3,6 +3,7 @@ same bin (the standard and emptying tasks)."""
 
 from __future__ import annotations
 
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -40,7 +41,7 @@ class Checkpoint:
             try:
                 with np.load(p) as z:
                     state, attempt, bin_seed = z["state"], int(z["attempt"]), int(z["bin_seed"])
-            except Exception as e:  # noqa: BLE001
+            except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:  # a damaged or foreign file
                 raise RuntimeError(f"cannot resume: the bin checkpoint {p} is unreadable ({e})") from e
             if attempt == last["attempt"]:
                 cell = make_cell(harness, n_objects, bin_seed)

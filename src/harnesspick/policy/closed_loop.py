@@ -28,6 +28,7 @@ from typing import Any, Literal, get_args
 
 import numpy as np
 
+from harnesspick.devices.errors import DeviceError
 from harnesspick.devices.interfaces import Arm, Chest, ForceTorqueSensor, Gripper, WrenchSample
 from harnesspick.policy.config import PolicyConfig
 from harnesspick.policy.tuning import OnlineTuner
@@ -168,7 +169,7 @@ class _Attempt:
     def now(self) -> float:
         try:
             return float(self.dev.ft.latest().t)
-        except Exception:  # noqa: BLE001
+        except DeviceError:  # a sensor fault: the budget clock reads 0, the next guarded motion reports the fault
             return 0.0
 
     def decide(self, msg: str) -> None:

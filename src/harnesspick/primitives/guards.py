@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from harnesspick.devices.errors import DeviceError
 from harnesspick.devices.interfaces import ForceTorqueSensor, WrenchSample
 
 _SAME_T = 1e-6
@@ -97,7 +98,7 @@ class ForceGuard:
         """The samples since :meth:`begin`."""
         try:
             return [s for s in self.ft.read_since(self.t_start) if s.t >= self.t_start]
-        except Exception:  # noqa: BLE001
+        except DeviceError:  # a sensor fault after the stop: the log keeps no samples, the reason says why
             return []
 
 

@@ -1,6 +1,6 @@
 """Wrist force processing for the closed loop (paper Section III, Algorithm 1).
 
-- :func:`tare_offset` / :class:`FzStream`: Fz tared at grasp time (mean over a short window while still).
+- :func:`tare_offset`: Fz tared at grasp time (mean over a short window while still).
 - :func:`median_filter`: edge-padded (centred, offline) or trailing (causal, online) median of Fz.
 - :func:`gradient`: dFz/dt in N/s.
 - :func:`fz_stays_flat`: the "Fz stays flat during the lift" test that triggers a regrasp (the gripper holds a
@@ -26,7 +26,7 @@ import numpy as np
 from scipy.ndimage import median_filter as _nd_median
 
 from harnesspick.devices.errors import InputError
-from harnesspick.devices.interfaces import ForceTorqueSensor, WrenchSample
+from harnesspick.devices.interfaces import WrenchSample
 
 log = logging.getLogger(__name__)
 
@@ -346,57 +346,3 @@ def threshold_report(
 
 
 # -- online: a tared stream and a stop monitor ------------------------------------------------------------
-
-
-class FzStream:
-    """Fz from a :class:`ForceTorqueSensor`, tared in software at grasp time.
-
-    :meth:`tare` averages the sensor's samples over the last ``window_s`` (the robot must be still) and
-    subtracts that from every later sample; :meth:`update` pulls the samples that arrived since the last call.
-    Sensor errors (stale data, disconnection, saturation) propagate to the caller.
-    """
-
-    def __init__(self, sensor: ForceTorqueSensor, axis: int = 2) -> None:
-        self.sensor = sensor
-        self.axis = axis
-        self.offset = 0.0
-        self.t_tare: float | None = None
-        self._t: list[float] = []
-        self._f: list[float] = []
-        self._last_t = -np.inf
-
-    def tare(self, window_s: float = 1.0) -> float:
-        """Zero on the mean Fz of the last ``window_s`` seconds of samples; returns the offset (N)."""
-        newest = self.sensor.latest()
-        samples = [s for s in self.sensor.read_since(newest.t - window_s) if s.t > newest.t - window_s]
-        samples = samples or [newest]
-        _, f = series(samples, self.axis)
-        check_finite(f, "fz in the tare window")
-        self.offset = float(f.mean())
-        self.t_tare = newest.t
-        self._t.clear()
-        self._f.clear()
-        self._last_t = newest.t
-        return self.offset
-
-    def update(self) -> list[tuple[float, float]]:
-        """Fetch new samples; returns them as (t, tared Fz) pairs and appends them to the stream."""
-        # Filter on t ourselves: backends differ on whether read_since(t) includes a sample at exactly t.
-        new = [s for s in self.sensor.read_since(self._last_t) if s.t > self._last_t]
-        out = []
-        for s in new:
-            v = float(s.force[self.axis]) - self.offset
-            self._t.append(s.t)
-            self._f.append(v)
-            out.append((s.t, v))
-        if new:
-            self._last_t = new[-1].t
-        return out
-
-    @property
-    def t(self) -> np.ndarray:
-        return np.asarray(self._t, dtype=float)
-
-    @property
-    def fz(self) -> np.ndarray:
-        return np.asarray(self._f, dtype=float)

@@ -24,6 +24,7 @@ import hashlib
 import json
 import logging
 import os
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -158,7 +159,7 @@ def read_bin_file(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
             raise ValueError(f"{flat.size} joint positions for joints of {sum(sizes)}")
         parts = np.split(flat, np.cumsum(sizes)[:-1]) if sizes else []
         qpos = {name: q.copy() for (name, _), q in zip(meta["joints"], parts, strict=True)}
-    except Exception as e:  # zip, JSON or shape errors of a damaged file: one clear error type
+    except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile) as e:  # a damaged file
         raise InputError(f"unreadable bin file {path}: {e}") from e
     if not np.isfinite(flat).all():
         raise InputError(f"bin file {path} has non-finite joint positions")
