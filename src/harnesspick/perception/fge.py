@@ -341,6 +341,10 @@ def detect_grasps(
     hole) together with ``m_per_px``. With a ``calibration`` (or one in the HeightMap) every grasp gets a
     base-frame pose (:func:`grasp_to_pose`). Never raises on a valid array: an empty bin or a scene
     without a collision-free grasp gives an empty result whose ``message`` says why.
+
+    Three steps: :func:`_search_maps` (holes, the empty-bin and size checks, the coarse conservative maps),
+    :func:`_search` (every hand orientation and height level: feasible cells, blurred graspability, peaks) and
+    :func:`_rank` (greedy non-maximum suppression with the exact full-resolution check of :func:`_verify`).
     """
     t0 = time.perf_counter()
     config = config or FGEConfig()
@@ -348,9 +352,6 @@ def detect_grasps(
     hm = as_height_map(height_map, m_per_px)
     calibration = calibration if calibration is not None else hm.calibration
     floor_z = hm.floor_z if floor_z is None else floor_z
-    scale = hm.m_per_px
-    h = hm.height
-    rows, cols = h.shape
     timings: dict[str, float] = {}
 
     def done(grasps: list[Grasp], msg: str, n_cand: int = 0, n_rej: int = 0) -> FGEResult:
@@ -359,10 +360,70 @@ def detect_grasps(
             log.info("FGE: %s", msg)
         return FGEResult(grasps, msg, n_cand, n_rej, timings)
 
+    maps = _search_maps(hm, config, hand)
+    if isinstance(maps, str):
+        return done([], maps)
+    timings["prepare"] = (time.perf_counter() - t0) * 1e3
+    allc = _search(maps, config, hand)
+    timings["search"] = (time.perf_counter() - t0) * 1e3
+    if allc is None:
+        return done([], "no grasp: no collision-free grasp found (objects too close together for the "
+                    "open hand, or too low to grasp)")
+    accepted, n_rejected = _rank(allc, maps, config, hand)
+    timings["rank"] = (time.perf_counter() - t0) * 1e3
+
+    grasps = []
+    for i, g in enumerate(accepted):
+        pose = grasp_to_pose(g, calibration, floor_z) if calibration is not None else None
+        grasps.append(Grasp(g.u, g.v, g.angle, g.score, g.tip_height, g.height, g.level, i, pose,
+                            g.contact_u, g.contact_v))
+    n = len(grasps)
+    if n == 0:
+        msg = f"no grasp: all {len(allc)} candidates failed the full-resolution check or the margins"
+    elif n < config.max_grasps:
+        msg = f"found {n} of {config.max_grasps} grasps requested ({len(allc)} candidates)"
+    else:
+        msg = f"found {n} grasps ({len(allc)} candidates)"
+    return done(grasps, msg, len(allc), n_rejected)
+
+
+@dataclass
+class _SearchMaps:
+    """What the search and the ranking share: the full-resolution maps for collision (``hc``) and contact (``ht``),
+    the coarse uint8 search maps, their geometry (``f`` full-res pixels per search cell, ``sg`` search cells per score
+    cell) and the look-up tables from quantised heights to height levels."""
+
+    scale: float  # m per full-resolution pixel
+    rows: int
+    cols: int
+    hc: np.ndarray
+    ht: np.ndarray
+    f: int
+    cstep: float
+    sg: int
+    gstep: float
+    q: float
+    levels: np.ndarray
+    hc_c: np.ndarray
+    ht_c: np.ndarray
+    ys_full: np.ndarray
+    xs_full: np.ndarray
+    inside: np.ndarray
+    lut_lo: np.ndarray
+    lut_hi: np.ndarray
+    margin_px: float
+    angles: np.ndarray
+
+
+def _search_maps(hm: HeightMap, config: FGEConfig, hand: HandModel) -> _SearchMaps | str:
+    """The maps the search runs on, or the reason there is no grasp to search for (an empty or too small map)."""
+    scale = hm.m_per_px
+    h = hm.height
+    rows, cols = h.shape
     holes = np.isnan(h)
     n_holes = int(holes.sum())
     if n_holes == h.size:
-        return done([], "no grasp: the map has no valid pixel (all holes)")
+        return "no grasp: the map has no valid pixel (all holes)"
     if n_holes:
         hc = np.where(holes, _OBSTACLE if config.holes == "obstacle" else np.float32(0), h)
         ht = np.where(holes, _NOTHING if config.holes == "obstacle" else np.float32(0), h)
@@ -370,16 +431,14 @@ def detect_grasps(
         hc = ht = h
     top = float(ht.max())
     if top <= config.hand_depth:
-        return done(
-            [], f"no grasp: bin looks empty (nothing rises {config.hand_depth * 1e3:.0f} mm above the floor; "
-            f"highest point {top * 1e3:.1f} mm)"
-        )
+        return (f"no grasp: bin looks empty (nothing rises {config.hand_depth * 1e3:.0f} mm above the floor; "
+                f"highest point {top * 1e3:.1f} mm)")
     margin_px = config.wall_margin / scale
     if min(rows, cols) * scale < hand.span + 2 * config.clearance:
-        return done([], f"no grasp: map {cols}x{rows} px ({cols * scale * 1e3:.0f}x{rows * scale * 1e3:.0f} mm) "
-                    f"is smaller than the open hand ({hand.span * 1e3:.0f} mm)")
+        return (f"no grasp: map {cols}x{rows} px ({cols * scale * 1e3:.0f}x{rows * scale * 1e3:.0f} mm) "
+                f"is smaller than the open hand ({hand.span * 1e3:.0f} mm)")
     if min(rows, cols) <= 2 * margin_px:
-        return done([], f"no grasp: the wall margin ({config.wall_margin * 1e3:.0f} mm) leaves no room")
+        return f"no grasp: the wall margin ({config.wall_margin * 1e3:.0f} mm) leaves no room"
 
     # --- coarse search maps (max-pooled: conservative for collision) ---------------------------------
     f = max(1, int(round(config.search_resolution / scale)))  # full-res pixels per search cell
@@ -419,17 +478,24 @@ def detect_grasps(
     lut_lo = np.searchsorted(levels, qv - 1e-9).clip(0, 254).astype(np.uint8)
     lut_lo[255] = 255
     lut_hi = np.searchsorted(levels, qv - hd).clip(0, 254).astype(np.uint8)
-    sigma_px = config.gaussian_sigma / gstep
-    ksize = 2 * int(math.ceil(1.5 * sigma_px)) + 1
     angles = np.deg2rad(np.arange(0.0, 180.0 - 1e-9, config.angle_step_deg))
-    timings["prepare"] = (time.perf_counter() - t0) * 1e3
+    return _SearchMaps(scale, rows, cols, hc, ht, f, cstep, sg, gstep, q, levels, hc_c, ht_c, ys_full, xs_full,
+                       inside, lut_lo, lut_hi, margin_px, angles)
 
+
+def _search(maps: _SearchMaps, config: FGEConfig, hand: HandModel) -> np.ndarray | None:
+    """Candidates over every hand orientation and height level, best first (score, then higher): rows of
+    (score, height of the contact top, search-cell v, u, angle index, level); None where none is found."""
+    sg, q, levels = maps.sg, maps.q, maps.levels
+    hc_c, ht_c, inside, lut_lo, lut_hi = maps.hc_c, maps.ht_c, maps.inside, maps.lut_lo, maps.lut_hi
+    sigma_px = config.gaussian_sigma / maps.gstep
+    ksize = 2 * int(math.ceil(1.5 * sigma_px)) + 1
     cand: list[np.ndarray] = []  # rows: score, height (top of contact), v_c, u_c, angle index, level
     pad = max(ksize // 2, 1)  # zero rows between stacked level maps: no blur / peak leakage
     peak_kernel = np.ones((3, 3), np.uint8)
     ch_dy, ch_dx = (a.ravel() for a in np.mgrid[0:sg, 0:sg])
-    for ai, ang in enumerate(angles):
-        kf, kc = _kernels(hand, float(ang), float(cstep), float(config.clearance))
+    for ai, ang in enumerate(maps.angles):
+        kf, kc = _kernels(hand, float(ang), float(maps.cstep), float(config.clearance))
         m_c = cv2.dilate(hc_c, kf, borderType=cv2.BORDER_CONSTANT, borderValue=255)
         k_c = cv2.dilate(ht_c, kc, borderType=cv2.BORDER_CONSTANT, borderValue=0)
         lo = cv2.LUT(m_c, lut_lo)
@@ -487,16 +553,18 @@ def detect_grasps(
         cand.append(np.column_stack([
             sc[sel], k_c[vy, ux] * q, vy, ux, np.full(vy.size, ai), levels[lvl[sel, 0]]
         ]))
-    timings["search"] = (time.perf_counter() - t0) * 1e3
     if not cand:
-        return done([], "no grasp: no collision-free grasp found (objects too close together for the "
-                    "open hand, or too low to grasp)")
+        return None
     allc = np.concatenate(cand)
     allc = allc[allc[:, 0] >= config.min_score]
     order = np.lexsort((-allc[:, 1], -allc[:, 0]))  # score desc, then higher grasps first
-    allc = allc[order]
+    return allc[order]
 
-    # --- ranking: greedy NMS over all candidates + exact full-resolution check ----------------------
+
+def _rank(allc: np.ndarray, maps: _SearchMaps, config: FGEConfig, hand: HandModel) -> tuple[list[Grasp], int]:
+    """Greedy NMS over the candidates, best first, each checked exactly at full resolution (:func:`_verify`) at its
+    cell centre, then around it within the cell; (accepted grasps, rejected count)."""
+    scale, f = maps.scale, maps.f
     nms_px2 = (config.nms_distance / scale) ** 2
     accepted: list[Grasp] = []
     acc_uv = np.empty((0, 2))
@@ -506,14 +574,15 @@ def detect_grasps(
         (dy * half, dx * half) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if (dy, dx) != (0, 0)
     ]
     for score, _, vc, uc, ai, z in allc:
-        v0 = float(ys_full[int(vc)])
-        u0 = float(xs_full[int(uc)])
+        v0 = float(maps.ys_full[int(vc)])
+        u0 = float(maps.xs_full[int(uc)])
         if acc_uv.shape[0] and (((acc_uv - (u0, v0)) ** 2).sum(axis=1) < nms_px2).any():
             continue
-        ang = float(angles[int(ai)])
+        ang = float(maps.angles[int(ai)])
         g = None
         for dv, du in sub_offsets:  # the cell centre first, then around it within the cell
-            g = _verify(hc, ht, u0 + du, v0 + dv, ang, float(z), float(score), hand, config, scale, margin_px)
+            g = _verify(maps.hc, maps.ht, u0 + du, v0 + dv, ang, float(z), float(score), hand, config, scale,
+                        maps.margin_px)
             if g is not None:
                 break
         if g is not None and acc_uv.shape[0] and (((acc_uv - (g.u, g.v)) ** 2).sum(axis=1) < nms_px2).any():
@@ -525,21 +594,7 @@ def detect_grasps(
         acc_uv = np.vstack([acc_uv, (g.u, g.v)])
         if len(accepted) >= config.max_grasps:
             break
-    timings["rank"] = (time.perf_counter() - t0) * 1e3
-
-    grasps = []
-    for i, g in enumerate(accepted):
-        pose = grasp_to_pose(g, calibration, floor_z) if calibration is not None else None
-        grasps.append(Grasp(g.u, g.v, g.angle, g.score, g.tip_height, g.height, g.level, i, pose,
-                            g.contact_u, g.contact_v))
-    n = len(grasps)
-    if n == 0:
-        msg = f"no grasp: all {len(allc)} candidates failed the full-resolution check or the margins"
-    elif n < config.max_grasps:
-        msg = f"found {n} of {config.max_grasps} grasps requested ({len(allc)} candidates)"
-    else:
-        msg = f"found {n} grasps ({len(allc)} candidates)"
-    return done(grasps, msg, len(allc), n_rejected)
+    return accepted, n_rejected
 
 
 def _verify(
