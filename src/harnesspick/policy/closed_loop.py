@@ -266,81 +266,110 @@ class ClosedLoop:
 
     # -- the loop ------------------------------------------------------------------------------------------
     def _loop(self, a: _Attempt, candidates: Sequence[Any]) -> None:
-        c, d, r = self.cfg, a.dev, a.res
-        th, p, lc = c.thresholds, c.poses, c.loop
+        """Algorithm 1: grasp, then lift / disentangle / transport until delivered, or an :class:`_End`."""
+        c, d = self.cfg, a.dev
         if not a.grasp_first(candidates):
             raise _End("grasp_failed", "no grasp candidate could be reached and closed on")
         if not a.holding():
             d.main_gripper.open()
             raise _End("nothing_grasped", "the gripper closed on nothing")
         theta = np.array(c.swing.theta0, float)
-        theta_max = np.array(c.swing.theta_max, float)
-        lift_pos = (*p.lift_xy, p.lift_height)
         relift = False
         force_swing = False
         while True:
-            f_stop = self.tuner.f_stop
-            if not relift:
-                lg = a.record(lift_to_pose(d.main, d.ft, c, f_stop))
-            else:
-                lg = a.record(monitored_move(d.main, d.ft, lift_pos, f_stop, th.f_max, lc.relift_speed, name="lift",
-                                             quaternion=self._lift_q(d)))
-            lift_stopped = bool(lg.params.get("stopped"))
-            if not lg.ok and not lift_stopped:
-                raise _End("motion_failed", f"lift failed: {lg.message}")
-            flat = self._flat(lg) if not (relift or lift_stopped) else None
-            want_regrasp = bool(flat and flat.flat) or r.n_transport > lc.regrasp_after_transports
-            can_regrasp = c.regrasp.enabled and r.n_regrasp < c.regrasp.max_regrasps and d.support is not None
-            if lift_stopped or (force_swing and not (want_regrasp and can_regrasp)):
-                a.decide(("lift stopped (" + lg.message + ")" if lift_stopped else "after a failed transport")
-                         + f": swing theta={np.round(theta, 3).tolist()}")
-                a.record(swing(d.main, d.ft, theta, c.swing.omega, c.swing.n, c.swing.bilateral, f_max=th.f_max))
-                r.n_swing += 1
-                if lift_stopped:
-                    a.record(monitored_move(d.main, d.ft, lift_pos, None, th.f_max, lc.relift_speed,
-                                            name="finish_lift", quaternion=self._lift_q(d)))
-            elif want_regrasp and can_regrasp:
-                why = (f"Fz stayed flat ({flat.reason}, slope {flat.slope_n_per_s:.3f} N/s)" if flat and flat.flat
-                       else f"N_transport {r.n_transport} > {lc.regrasp_after_transports}")
-                a.decide(f"regrasp: {why}")
-                self._regrasp(a)
-            elif flat is not None:
-                a.decide(f"lift not stopped, Fz not flat ({flat.reason}): no regrasp")
-            if c.spin.enabled:
-                a.record(spin(d.main, d.ft, c.spin, f_max=th.f_max))
-            tr = a.record(transport(d.main, d.ft, p.transport, self.tuner.f_stop, th.f_max, lc.transport_speed,
-                                    d.chest, p.transport_chest_yaw, lc.chest_speed))
-            r.n_transport += 1
-            tr_stopped = bool(tr.params.get("stopped"))
-            fz_t, fz_sd = measure_fz(d.main, d.ft, lc.settle, lc.fz_window)
-            r.fz_t.append(fz_t)
-            ev = self.tuner.update(lift_stopped, tr_stopped, fz_t)
-            if ev.changed:
-                a.decide("tuning: " + "; ".join(ev.changed))
-            held = a.holding()
-            ok_transport = tr.ok and not tr_stopped
-            if ok_transport and fz_t < self.tuner.f_fail + th.success_margin and held and fz_t >= th.empty_fz:
-                a.decide(f"transport {r.n_transport} clean, F_z^t {fz_t:.3f} N < F_fail {self.tuner.f_fail:.3f} N"
-                         f" (+{th.success_margin:.2f}): put")
-                a.record(put(d.main, d.main_gripper, d.ft, p.put_height, th.f_max), final=True)
-                r.outcome, r.message = "delivered", f"delivered after {r.n_transport} transport(s)"
+            lg, lift_stopped = self._lift(a, relift)
+            self._disentangle(a, lg, lift_stopped, relift, force_swing, theta)
+            if self._transport(a, lift_stopped):
                 return
-            if not held or fz_t < th.empty_fz:
-                d.main_gripper.open()
-                a.chest_back()
-                raise _End("dropped", f"nothing left in the gripper after transport {r.n_transport} "
-                                      f"(F_z^t {fz_t:.3f} N, width {d.main_gripper.width() * 1000:.1f} mm)")
-            why = (f"stopped ({tr.message})" if tr_stopped else f"F_z^t {fz_t:.3f} N >= F_fail {self.tuner.f_fail:.3f}")
-            a.decide(f"transport {r.n_transport} failed: {why}")
-            a.chest_back()
-            if r.n_transport >= lc.max_transports:
-                a.record(put_back(d.main, d.main_gripper, d.ft, (*p.lift_xy, p.safe_height), p.put_back_height,
-                                  th.f_max))
-                raise _End("gave_up", f"{r.n_transport} transports without success: put back")
-            theta = np.minimum(np.abs(theta) + c.swing.delta_theta, theta_max) * np.sign(np.where(theta == 0, 1, theta))
-            theta = np.where(np.array(c.swing.theta0) == 0, 0.0, theta)
+            theta = self._wider_swing(theta)
             relift = True
-            force_swing = lc.swing_after_failed_transport
+            force_swing = c.loop.swing_after_failed_transport
+
+    def _lift(self, a: _Attempt, relift: bool) -> tuple[PrimitiveLog, bool]:
+        """The lift after the grasp (or, after a failed transport, back to the lift pose), stopped at F_stop;
+        returns its log and whether F_stop stopped it. A lift the arm cannot make ends the attempt."""
+        c, d = self.cfg, a.dev
+        f_stop = self.tuner.f_stop
+        if not relift:
+            lg = a.record(lift_to_pose(d.main, d.ft, c, f_stop))
+        else:
+            lg = a.record(monitored_move(d.main, d.ft, (*c.poses.lift_xy, c.poses.lift_height), f_stop,
+                                         c.thresholds.f_max, c.loop.relift_speed, name="lift",
+                                         quaternion=self._lift_q(d)))
+        lift_stopped = bool(lg.params.get("stopped"))
+        if not lg.ok and not lift_stopped:
+            raise _End("motion_failed", f"lift failed: {lg.message}")
+        return lg, lift_stopped
+
+    def _disentangle(self, a: _Attempt, lg: PrimitiveLog, lift_stopped: bool, relift: bool, force_swing: bool,
+                     theta: np.ndarray) -> None:
+        """Swing when the lift stopped (or after a failed transport), regrasp when Fz stayed flat or the transports
+        ran out, then the spin before every transport."""
+        c, d, r = self.cfg, a.dev, a.res
+        th, lc = c.thresholds, c.loop
+        flat = self._flat(lg) if not (relift or lift_stopped) else None
+        want_regrasp = bool(flat and flat.flat) or r.n_transport > lc.regrasp_after_transports
+        can_regrasp = c.regrasp.enabled and r.n_regrasp < c.regrasp.max_regrasps and d.support is not None
+        if lift_stopped or (force_swing and not (want_regrasp and can_regrasp)):
+            a.decide(("lift stopped (" + lg.message + ")" if lift_stopped else "after a failed transport")
+                     + f": swing theta={np.round(theta, 3).tolist()}")
+            a.record(swing(d.main, d.ft, theta, c.swing.omega, c.swing.n, c.swing.bilateral, f_max=th.f_max))
+            r.n_swing += 1
+            if lift_stopped:
+                a.record(monitored_move(d.main, d.ft, (*c.poses.lift_xy, c.poses.lift_height), None, th.f_max,
+                                        lc.relift_speed, name="finish_lift", quaternion=self._lift_q(d)))
+        elif want_regrasp and can_regrasp:
+            why = (f"Fz stayed flat ({flat.reason}, slope {flat.slope_n_per_s:.3f} N/s)" if flat and flat.flat
+                   else f"N_transport {r.n_transport} > {lc.regrasp_after_transports}")
+            a.decide(f"regrasp: {why}")
+            self._regrasp(a)
+        elif flat is not None:
+            a.decide(f"lift not stopped, Fz not flat ({flat.reason}): no regrasp")
+        if c.spin.enabled:
+            a.record(spin(d.main, d.ft, c.spin, f_max=th.f_max))
+
+    def _transport(self, a: _Attempt, lift_stopped: bool) -> bool:
+        """Transport, F_z^t, Algorithm 2's update, then: put (True: delivered), or end the attempt (dropped, gave up),
+        or False: the transport failed and the loop goes on."""
+        c, d, r = self.cfg, a.dev, a.res
+        th, p, lc = c.thresholds, c.poses, c.loop
+        tr = a.record(transport(d.main, d.ft, p.transport, self.tuner.f_stop, th.f_max, lc.transport_speed,
+                                d.chest, p.transport_chest_yaw, lc.chest_speed))
+        r.n_transport += 1
+        tr_stopped = bool(tr.params.get("stopped"))
+        fz_t, fz_sd = measure_fz(d.main, d.ft, lc.settle, lc.fz_window)
+        r.fz_t.append(fz_t)
+        ev = self.tuner.update(lift_stopped, tr_stopped, fz_t)
+        if ev.changed:
+            a.decide("tuning: " + "; ".join(ev.changed))
+        held = a.holding()
+        ok_transport = tr.ok and not tr_stopped
+        if ok_transport and fz_t < self.tuner.f_fail + th.success_margin and held and fz_t >= th.empty_fz:
+            a.decide(f"transport {r.n_transport} clean, F_z^t {fz_t:.3f} N < F_fail {self.tuner.f_fail:.3f} N"
+                     f" (+{th.success_margin:.2f}): put")
+            a.record(put(d.main, d.main_gripper, d.ft, p.put_height, th.f_max), final=True)
+            r.outcome, r.message = "delivered", f"delivered after {r.n_transport} transport(s)"
+            return True
+        if not held or fz_t < th.empty_fz:
+            d.main_gripper.open()
+            a.chest_back()
+            raise _End("dropped", f"nothing left in the gripper after transport {r.n_transport} "
+                                  f"(F_z^t {fz_t:.3f} N, width {d.main_gripper.width() * 1000:.1f} mm)")
+        why = (f"stopped ({tr.message})" if tr_stopped else f"F_z^t {fz_t:.3f} N >= F_fail {self.tuner.f_fail:.3f}")
+        a.decide(f"transport {r.n_transport} failed: {why}")
+        a.chest_back()
+        if r.n_transport >= lc.max_transports:
+            a.record(put_back(d.main, d.main_gripper, d.ft, (*p.lift_xy, p.safe_height), p.put_back_height,
+                              th.f_max))
+            raise _End("gave_up", f"{r.n_transport} transports without success: put back")
+        return False
+
+    def _wider_swing(self, theta: np.ndarray) -> np.ndarray:
+        """After a failed transport every |theta_i| grows by delta_theta (capped at theta_max); zero angles stay 0."""
+        c = self.cfg.swing
+        theta = np.minimum(np.abs(theta) + c.delta_theta, np.array(c.theta_max, float)) * np.sign(
+            np.where(theta == 0, 1, theta))
+        return np.where(np.array(c.theta0) == 0, 0.0, theta)
 
     def attempt(self, dev: Devices, candidates: Sequence[Any], observer: Observer | None = None) -> AttemptResult:
         """Alias of :meth:`run` (the name the method registry calls)."""
