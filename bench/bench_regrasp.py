@@ -57,7 +57,8 @@ def run_case(seed: int, link: int, cache: str, search: bool, harness: str = "med
     g = grasp(cell.robot.right, cell.robot.right_gripper, ft, grasp_pose_on_link(cell, trunk[link]),
               safe_height(cell), f_max=f_max)
     lay = cell.cfg.layout  # the policy's lift pose
-    lift = lift_monitored(cell.robot.right, ft, lay.lift_point[2], None, f_max, via_height=safe_height(cell),
+    lift = lift_monitored(cell.robot.right, ft, lay.lift_point[2], None, f_max, cfg.loop.lift_speed,
+                          via_height=safe_height(cell),
                           then=lay.lift_point, tilt=lay.lift_tilt)
     before = held_link(cell, trunk)
     if not (g.ok and lift.ok) or before is None:

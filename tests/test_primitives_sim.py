@@ -12,7 +12,7 @@ import pytest
 from harnesspick.devices.interfaces import Pose
 from harnesspick.experiments.records import read_records
 from harnesspick.experiments.runner import run_attempts
-from harnesspick.policy.config import CellPoses, RegraspConfig, ThresholdConfig
+from harnesspick.policy.config import CellPoses, LoopConfig, RegraspConfig, ThresholdConfig
 from harnesspick.primitives.orientation import tilt_forward
 from harnesspick.primitives.pick import grasp
 from harnesspick.primitives.regrasp import regrasp, tool_frame
@@ -31,6 +31,7 @@ def cache(tmp_path_factory):
 
 LIFT = (*CellPoses().lift_xy, CellPoses().lift_height)
 F_MAX = ThresholdConfig().f_max
+LIFT_SPEED = LoopConfig().lift_speed
 TILT = CellPoses().lift_tilt
 TOOL_DOWN_Y = tool_frame((0, 0, -1), (0, 1, 0))
 
@@ -109,7 +110,7 @@ def test_lift_reaches_the_lift_pose_when_the_via_height_is_out_of_reach_straight
         assert arm.move_tool(Pose(np.array([0.282, -0.295, z]), q), speed_scale=0.5).completed
     straight = arm.move_tool(Pose(np.array([0.282, -0.295, safe]), q), speed_scale=0.25)
     assert not straight.completed and "IK" in straight.reason  # the case: straight up to the safe height fails
-    up = lift_monitored(arm, cell.wrist_ft, LIFT[2], None, 25.0, via_height=safe, then=LIFT, tilt=TILT)
+    up = lift_monitored(arm, cell.wrist_ft, LIFT[2], None, F_MAX, LIFT_SPEED, via_height=safe, then=LIFT, tilt=TILT)
     assert up.ok, up.message
     assert np.allclose(arm.tool_pose().position, LIFT, atol=3e-3)
     rim = cell.cfg.layout.main_bin.center[2] + cell.cfg.layout.main_bin.inner_size[2]
@@ -131,7 +132,7 @@ def test_regrasp_moves_the_grasp_toward_the_middle_of_the_harness(cache, harness
     g = grasp(cell.robot.right, cell.robot.right_gripper, ft, grasp_pose_on_link(cell, trunk[link]),
               safe_height(cell), f_max=F_MAX)
     assert g.ok and cell.held("right") == [0]
-    up = lift_monitored(cell.robot.right, ft, LIFT[2], None, F_MAX, via_height=safe_height(cell), then=LIFT,
+    up = lift_monitored(cell.robot.right, ft, LIFT[2], None, F_MAX, LIFT_SPEED, via_height=safe_height(cell), then=LIFT,
                         tilt=TILT)
     assert up.ok, up.message
 

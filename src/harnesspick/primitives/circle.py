@@ -50,14 +50,14 @@ _FULL = np.array([
 _HALF = _FULL[[0, 1, 3, 5]]
 
 
-def helix_height(action: int, rise: float = 0.10) -> float:
+def helix_height(action: int, rise: float) -> float:
     """Height an action's helix gains from its start (0 for the direct lift)."""
     if not 0 <= action < len(ACTIONS):
         raise ValueError(f"action must be 0..6, got {action}")
     return 0.0 if action == 0 else (2 if action in (5, 6) else 1) * rise
 
 
-def helix_waypoints(action: int, start: Sequence[float], scale_xy: float = 0.4, rise: float = 0.10) -> np.ndarray:
+def helix_waypoints(action: int, start: Sequence[float], scale_xy: float, rise: float) -> np.ndarray:
     """TCP positions of an action's helix (empty for the direct lift)."""
     if not 0 <= action < len(ACTIONS):
         raise ValueError(f"action must be 0..6, got {action}")

@@ -72,7 +72,7 @@ def monitored_move(
 
 
 def lift_monitored(
-    arm: Arm, ft: ForceTorqueSensor, height: float, f_stop: float | None, f_max: float, speed_scale: float = 0.25,
+    arm: Arm, ft: ForceTorqueSensor, height: float, f_stop: float | None, f_max: float, speed_scale: float,
     via_height: float | None = None, then: Sequence[float] | None = None, tilt: float = 0.0,
     via_drop: Sequence[float] = (0.03, 0.06),
 ) -> PrimitiveLog:
@@ -103,14 +103,14 @@ def lift_monitored(
     return second
 
 
-def measure_fz(arm: Arm, ft: ForceTorqueSensor, settle: float = 0.8, window: float = 0.5) -> tuple[float, float]:
+def measure_fz(arm: Arm, ft: ForceTorqueSensor, settle: float, window: float) -> tuple[float, float]:
     """Hold still ``settle`` s, then F_z^t = mean tared Fz over the next ``window`` s. Returns (mean, std)."""
     fz = [s.fz for s in still_samples(arm, ft, settle, window)]
     return float(np.mean(fz)), float(np.std(fz))
 
 
 def turn_chest(
-    chest: Chest, ft: ForceTorqueSensor, yaw: float, f_stop: float | None, f_max: float, speed_scale: float = 0.3,
+    chest: Chest, ft: ForceTorqueSensor, yaw: float, f_stop: float | None, f_max: float, speed_scale: float,
     name: str = "chest_turn",
 ) -> PrimitiveLog:
     """Turn the chest to ``yaw`` (rad) while watching the wrist force, as :func:`monitored_move` does."""
@@ -124,7 +124,7 @@ def turn_chest(
 
 def transport(
     arm: Arm, ft: ForceTorqueSensor, goal: Sequence[float], f_stop: float | None, f_max: float,
-    speed_scale: float = 0.4, chest: Chest | None = None, chest_yaw: float = 0.0, chest_speed: float = 0.3,
+    speed_scale: float, chest: Chest | None = None, chest_yaw: float = 0.0, chest_speed: float | None = None,
 ) -> PrimitiveLog:
     """Carry the held harness to the TCP position ``goal`` above the goal bin, stopping when Fz > F_stop. The tool
     ends pointing down (any lift tilt removed), so the harness is lowered straight into the bin.
@@ -138,6 +138,8 @@ def transport(
     log = monitored_move(arm, ft, goal, f_stop, f_max, speed_scale, name="transport", free_yaw=True, quaternion=q)
     if chest is None or chest_yaw == 0.0 or not log.ok or log.params["stopped"]:
         return log
+    if chest_speed is None:
+        raise ValueError("a transport with a chest turn needs chest_speed (LoopConfig.chest_speed)")
     turn = turn_chest(chest, ft, chest_yaw, f_stop, f_max, chest_speed)
     log.motions += turn.motions
     log.forces += turn.forces
