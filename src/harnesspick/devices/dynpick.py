@@ -42,7 +42,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import numpy as np
 import serial
@@ -54,7 +54,7 @@ from harnesspick.devices.errors import (
     StaleDataError,
     TareError,
 )
-from harnesspick.devices.interfaces import WrenchSample
+from harnesspick.devices.interfaces import Vector, WrenchSample
 
 log = logging.getLogger(__name__)
 
@@ -179,7 +179,7 @@ class DynPickCalibration:
         object.__setattr__(self, "zero", tuple(float(v) for v in z))
 
     @classmethod
-    def cell_config(cls, zero: Sequence[float] | None = None) -> DynPickCalibration:
+    def cell_config(cls, zero: Vector | None = None) -> DynPickCalibration:
         """The per-axis sensitivities of the original cell's configuration file."""
         return cls(
             CELL_CONFIG_FORCE_SENSITIVITY,
@@ -188,11 +188,11 @@ class DynPickCalibration:
             "nominal" if zero is None else "given",
         )
 
-    def with_zero(self, zero: Sequence[float], source: str) -> DynPickCalibration:
+    def with_zero(self, zero: Vector, source: str) -> DynPickCalibration:
         """A copy with another zero offset."""
         return replace(self, zero=tuple(float(v) for v in zero), zero_source=source)
 
-    def to_si(self, counts: np.ndarray | Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    def to_si(self, counts: Vector) -> tuple[np.ndarray, np.ndarray]:
         """Raw counts (..., 6) -> (force N (..., 3), torque N m (..., 3))."""
         c = np.asarray(counts, dtype=float)
         if c.shape[-1:] != (6,):
@@ -214,7 +214,7 @@ def load_zero_file(path: str | Path) -> np.ndarray:
         raise ValueError(f"{p}: expected rows of 7 columns (t Fx Fy Fz Mx My Mz), got shape {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{p}: non-finite values")
-    return a[:, 1:].mean(axis=0)
+    return cast(np.ndarray, a[:, 1:].mean(axis=0))
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -395,7 +395,7 @@ class DynPickSensor:
     def calibration(self) -> DynPickCalibration:
         return self._calibration
 
-    def set_zero(self, zero: Sequence[float], source: str = "given") -> None:
+    def set_zero(self, zero: Vector, source: str = "given") -> None:
         """Replace the zero offset (counts, Fx..Mz) for the samples read from now on."""
         with self._lock:
             self._calibration = self._calibration.with_zero(zero, source)
@@ -403,7 +403,7 @@ class DynPickSensor:
     # -- lifecycle ----------------------------------------------------------------------------------------
 
     def _open_serial(self, port: str) -> SerialLike:
-        return serial.Serial(
+        return cast(SerialLike, serial.Serial(
             port,
             baudrate=BAUDRATE,
             bytesize=serial.EIGHTBITS,
@@ -411,7 +411,7 @@ class DynPickSensor:
             stopbits=serial.STOPBITS_ONE,
             timeout=self.reply_timeout_s,
             write_timeout=self.reply_timeout_s,
-        )
+        ))
 
     def connect(self) -> None:
         """Open the port (raises :class:`SensorDisconnectedError` if it cannot be opened)."""

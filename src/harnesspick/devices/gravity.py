@@ -27,6 +27,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any, cast
 
 import numpy as np
 
@@ -91,7 +92,7 @@ def identify_hand_load(
     # torque change = c x df = -df x c = -[df]x c: linear in c
     rows = [-_skew(mass * u) for u in unit]
     com, *_ = np.linalg.lstsq(np.vstack(rows), np.concatenate([np.asarray(t, float) for t in torques]), rcond=None)
-    return HandLoad(mass, tuple(float(x) for x in com))
+    return HandLoad(mass, cast("tuple[float, float, float]", tuple(float(x) for x in com)))
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -115,7 +116,7 @@ class GravityCompensatedSensor:
     hand: HandLoad
     history_s: float = 120.0
     r_tare: np.ndarray = field(default_factory=lambda: np.eye(3))
-    _poses: deque = field(default_factory=lambda: deque(maxlen=20000))
+    _poses: deque[tuple[float, np.ndarray]] = field(default_factory=lambda: deque(maxlen=20000))
 
     def __post_init__(self) -> None:
         self.sample_rate_hz = float(self.ft.sample_rate_hz)
@@ -124,7 +125,7 @@ class GravityCompensatedSensor:
 
     def _tool_rotation(self) -> np.ndarray:
         q = np.asarray(self.arm.tool_pose().quaternion, float)
-        return as_rotation(q).as_matrix()
+        return cast(np.ndarray, as_rotation(q).as_matrix())
 
     def _orientation_at(self, s: WrenchSample) -> np.ndarray:
         r = _rotation(s)
@@ -162,7 +163,7 @@ class GravityCompensatedSensor:
             self._record(s.t)
         return self._out(s)
 
-    def read_since(self, t: float, **kwargs) -> list[WrenchSample]:
+    def read_since(self, t: float, **kwargs: Any) -> list[WrenchSample]:
         """The wrapped sensor's samples since ``t`` (its keyword options, e.g. ``allow_stale``, passed on),
         compensated."""
         return [self._out(s) for s in self.ft.read_since(t, **kwargs)]

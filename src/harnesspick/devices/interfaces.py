@@ -12,22 +12,26 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Literal, Protocol, runtime_checkable
+from typing import Literal, Protocol, TypeAlias, cast, runtime_checkable
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 ArmSide = Literal["left", "right"]
 
+Vector: TypeAlias = Sequence[float] | np.ndarray
+"""A vector of floats, as a sequence or a NumPy array, in the units the parameter that takes it says: joint angles
+(rad), a position (m), raw sensor counts... Functions that take one convert it with ``np.asarray``."""
 
-def as_rotation(q) -> Rotation:
+
+def as_rotation(q: Vector) -> Rotation:
     """The rotation of a (w, x, y, z) quaternion (the convention of every quaternion in harnesspick)."""
     return Rotation.from_quat(np.roll(np.asarray(q, float), -1))
 
 
 def as_wxyz(r: Rotation, w_positive: bool = False) -> np.ndarray:
     """The (w, x, y, z) quaternion of a rotation; with ``w_positive`` the one of the pair q, -q whose w >= 0."""
-    q = np.roll(r.as_quat(), 1)
+    q: np.ndarray = np.roll(r.as_quat(), 1)
     return q if not w_positive or q[0] >= 0 else -q
 
 
@@ -93,7 +97,7 @@ class Arm(Protocol):
 
     def move_joints(
         self,
-        target: Sequence[float],
+        target: Vector,
         speed_scale: float = 1.0,
         monitor: Monitor | None = None,
         duration: float | None = None,
@@ -119,7 +123,7 @@ class Chest(Protocol):
 
     def move_joints(
         self,
-        target: Sequence[float],
+        target: Vector,
         speed_scale: float = 1.0,
         monitor: Monitor | None = None,
         duration: float | None = None,
@@ -171,9 +175,9 @@ class CameraCalibration:
     def pixel_to_base(self, u: float, v: float, depth: float) -> np.ndarray:
         """Back-project pixel (u, v) at metric depth into the base frame."""
         p_cam = np.array([(u - self.cx) / self.fx * depth, (v - self.cy) / self.fy * depth, depth, 1.0])
-        return (self.extrinsic @ p_cam)[:3]
+        return cast(np.ndarray, (self.extrinsic @ p_cam)[:3])
 
-    def base_to_pixel(self, p: Sequence[float]) -> tuple[float, float, float]:
+    def base_to_pixel(self, p: Vector) -> tuple[float, float, float]:
         """Project a base-frame point; returns (u, v, depth)."""
         p_cam = np.linalg.inv(self.extrinsic) @ np.array([*p, 1.0])
         z = p_cam[2]

@@ -28,11 +28,11 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 
-from harnesspick.devices.dynpick import StaleDataError
+from harnesspick.devices.errors import StaleDataError
 from harnesspick.devices.interfaces import (
     ArmSide,
     CameraCalibration,
@@ -40,6 +40,7 @@ from harnesspick.devices.interfaces import (
     Monitor,
     MotionResult,
     Pose,
+    Vector,
     WrenchSample,
 )
 
@@ -242,12 +243,12 @@ class RecordedAttempt:
         if table.ndim != 2 or table.shape[1] != 7:
             raise ReplayFormatError(f"{d}: force table must be (N, 7), got {table.shape}")
         frames = []
-        for i, e in enumerate(m.get("depth_frames", [])):
+        for i, entry in enumerate(m.get("depth_frames", [])):
             try:
-                cal = calibration_from_dict(e["calibration"])
-                path = d / e["file"]
-                enc = e.get("encoding", "npy")
-                t = float(e["t"])
+                cal = calibration_from_dict(entry["calibration"])
+                path = d / entry["file"]
+                enc = entry.get("encoding", "npy")
+                t = float(entry["t"])
             except (KeyError, TypeError, ValueError) as err:
                 raise ReplayFormatError(f"{mpath}: depth frame {i}: {err}") from err
             if not path.is_file():
@@ -258,7 +259,7 @@ class RecordedAttempt:
                     raise ReplayFormatError(f"{path}: npy depth must be float metres, got {depth.dtype}")
                 frames.append(DepthFrame(depth=depth.astype(np.float32), calibration=cal, t=t))
             elif enc == "png16":
-                frames.append(load_depth_png16(path, float(e["scale_m_per_unit"]), cal, t=t))
+                frames.append(load_depth_png16(path, float(entry["scale_m_per_unit"]), cal, t=t))
             else:
                 raise ReplayFormatError(f"{mpath}: depth frame {i}: unknown encoding {enc!r}")
         return cls(
@@ -433,7 +434,7 @@ def _slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
         q1, d = -q1, -d
     if d > 0.9995:
         q = q0 + s * (q1 - q0)
-        return q / np.linalg.norm(q)
+        return cast(np.ndarray, q / np.linalg.norm(q))
     th = math.acos(min(1.0, d))
     return (math.sin((1 - s) * th) * q0 + math.sin(s * th) * q1) / math.sin(th)
 
@@ -541,7 +542,7 @@ class ReplayArm:
 
     def move_joints(
         self,
-        target: Sequence[float],
+        target: Vector,
         speed_scale: float = 1.0,
         monitor: Monitor | None = None,
         duration: float | None = None,
@@ -705,7 +706,7 @@ class ReplayCell:
         self.camera = ReplayDepthCamera(attempt, self.clock, events=self.events) if attempt.depth_frames else None
         kw = dict(arm_kwargs or {})
         self.arms = {
-            side: ReplayArm(side, self.clock, control_period_s=period, events=self.events, **kw)  # type: ignore[arg-type]
+            side: ReplayArm(side, self.clock, control_period_s=period, events=self.events, **kw)
             for side in ("right", "left")
         }
         self.grippers = {

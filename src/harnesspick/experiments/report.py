@@ -39,13 +39,16 @@ def save_tuning_plot(path: str | Path, records: Sequence[dict], title: str = "")
         for key, label, style in (("f_stop", "F_stop", dict(color="tab:orange", ls="-")),
                                   ("f_fail", "F_fail", dict(color="tab:red", ls="--"))):
             y = [recs[0]["thresholds_before"][key]] + [r["thresholds_after"][key] for r in recs]
-            ax.step(x0, y, where="post", label=label, lw=1.5, **style)
+            # (style holds Line2D properties; mypy matches **style against step's data= parameter too)
+            ax.step(x0, y, where="post", label=label, lw=1.5, **style)  # type: ignore[arg-type]
         for ok, marker, label in ((True, "o", "F_z^t, success"), (False, "x", "F_z^t, failure"),
                                   (None, "+", "F_z^t, no ground truth")):
             pts = [(r["attempt"], f) for r in recs if (r["truth"] or {}).get("success") == ok
                    for f in (r.get("fz_t") or [])]
             if pts:
-                ax.scatter(*zip(*pts, strict=True), marker=marker, s=18, color="tab:blue", label=label, zorder=3)
+                # (mypy cannot tell the star-args are exactly x and y, so it sees them filling s too)
+                ax.scatter(*zip(*pts, strict=True), marker=marker, s=18, color="tab:blue", label=label,  # type: ignore[misc]
+                           zorder=3)
         ax.legend(loc="upper right", fontsize=7)
     ax.set_xlabel("attempt")
     ax.set_ylabel("force (N)")

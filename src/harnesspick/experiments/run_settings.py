@@ -106,6 +106,7 @@ class _RunManifest:
                 except (OSError, ValueError, KeyError, TypeError) as e:
                     raise RuntimeError(f"cannot resume {self.out}: its run settings {self.path} are unreadable ({e})"
                                        ) from e
+                assert old is not None  # the file exists
                 diff = settings_differences(old, settings)
             else:  # records written before run manifests existed: check what the records themselves say
                 diff = [f"{k}: {r.get(k)!r} in attempt {r['attempt']}, {settings[k]!r} now"

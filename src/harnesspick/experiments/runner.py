@@ -118,10 +118,10 @@ def run_attempts(
     if done:
         method.tuner.restore(done[-1]["thresholds_after"])
     if out.exists() and out.stat().st_size:
-        with out.open("rb+") as f:  # a kill mid-line: start the next record on a fresh line
-            f.seek(-1, 2)
-            if f.read(1) != b"\n":
-                f.write(b"\n")
+        with out.open("rb+") as fb:  # a kill mid-line: start the next record on a fresh line
+            fb.seek(-1, 2)
+            if fb.read(1) != b"\n":
+                fb.write(b"\n")
     for r in done:
         if on_record:
             on_record(r, None)

@@ -29,7 +29,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Literal
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -130,8 +130,8 @@ class Grasp:
         """Unit closing direction in (u, v) pixel coordinates."""
         return (math.cos(self.angle), -math.sin(self.angle))
 
-    def as_dict(self) -> dict:
-        d = {
+    def as_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {
             "rank": self.rank,
             "u": self.u,
             "v": self.v,
@@ -453,26 +453,27 @@ def detect_grasps(
             i = i_lo + j
             free = cv2.threshold(lo_s, i, 255, cv2.THRESH_BINARY_INV)[1]  # lo <= i
             cv2.bitwise_and(free, cv2.threshold(hi_s, i, 255, cv2.THRESH_BINARY)[1], dst=ok[j])  # hi > i
-        frac = ok.reshape(nl * hh, ww)
+        frac: np.ndarray = ok.reshape(nl * hh, ww)
         if sg > 1:  # fraction of graspable search cells per score cell
             frac = cv2.resize(frac, (ww // sg, nl * hh // sg), interpolation=cv2.INTER_AREA)
         hs, ws = hh // sg, ww // sg
         stack = np.zeros((nl, hs + pad, ws), np.uint8)
         stack[:, :hs] = frac.reshape(nl, hs, ws)  # 0..255 = graspable fraction of the score cell
         flat = stack.reshape(-1, ws)
-        present = cv2.compare(flat, 0, cv2.CMP_GT)  # 255 where some of the cell is graspable
-        g = flat.astype(np.float32)
+        # 255 where some of the cell is graspable (the cv2 stubs want an array for src2; OpenCV takes a scalar)
+        present = cv2.compare(flat, 0, cv2.CMP_GT)  # type: ignore[call-overload]
+        gmap: np.ndarray = flat.astype(np.float32)
         if ksize > 1:
-            g = cv2.GaussianBlur(g, (ksize, ksize), sigma_px, borderType=cv2.BORDER_CONSTANT)
-        g *= present  # scores only where graspable (x 255 x 255)
-        peaks = cv2.compare(g, cv2.dilate(g, peak_kernel), cv2.CMP_GE)
+            gmap = cv2.GaussianBlur(gmap, (ksize, ksize), sigma_px, borderType=cv2.BORDER_CONSTANT)
+        gmap *= present  # scores only where graspable (x 255 x 255)
+        peaks = cv2.compare(gmap, cv2.dilate(gmap, peak_kernel), cv2.CMP_GE)
         pts = cv2.findNonZero(cv2.bitwise_and(peaks, present))
         if pts is None:
             continue
         pts = pts.reshape(-1, 2)  # (x, y); older OpenCV returns (N, 1, 2)
         px, py = pts[:, 0], pts[:, 1]
         li, ly = np.divmod(py, hs + pad)
-        sc = g[py, px] * np.float32(1 / 65025)
+        sc = gmap[py, px] * np.float32(1 / 65025)
         # a graspable search cell inside each peak's score cell
         cy = (ly * sg + y0)[:, None] + ch_dy[None, :]
         cx = (px * sg + x0)[:, None] + ch_dx[None, :]

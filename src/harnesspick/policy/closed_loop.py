@@ -48,7 +48,7 @@ from harnesspick.primitives.transport import (
     transport,
     turn_chest,
 )
-from harnesspick.signals.force import InvalidForceError, fz_stays_flat
+from harnesspick.signals.force import FlatTestResult, InvalidForceError, fz_stays_flat
 
 Observer = Callable[[str, PrimitiveLog], None]
 
@@ -103,13 +103,13 @@ class AttemptResult:
     outcome: Outcome = "unknown"
     """:data:`Outcome`"""
     message: str = ""
-    grasp: dict | None = None
+    grasp: dict[str, Any] | None = None
     grasp_index: int | None = None
     primitives: list[PrimitiveLog] = field(default_factory=list)
     decisions: list[str] = field(default_factory=list)
-    thresholds_before: dict = field(default_factory=dict)
-    thresholds_after: dict = field(default_factory=dict)
-    tuning: list[dict] = field(default_factory=list)
+    thresholds_before: dict[str, Any] = field(default_factory=dict)
+    thresholds_after: dict[str, Any] = field(default_factory=dict)
+    tuning: list[dict[str, Any]] = field(default_factory=list)
     n_transport: int = 0
     n_swing: int = 0
     n_regrasp: int = 0
@@ -130,7 +130,7 @@ class AttemptResult:
                 seen.setdefault(round(float(s.t), 6), s)
         return [seen[k] for k in sorted(seen)]
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         prims = []
         for p in self.primitives:
             d = p.as_dict()
@@ -349,7 +349,7 @@ class ClosedLoop:
         """The lift pose's orientation: the current yaw, tilted forward by ``poses.lift_tilt``."""
         return tilt_forward(d.main.tool_pose().quaternion, self.cfg.poses.lift_tilt)
 
-    def _flat(self, lg: PrimitiveLog):
+    def _flat(self, lg: PrimitiveLog) -> FlatTestResult | None:
         t = np.array([s.t for s in lg.forces])
         fz = np.array([s.fz for s in lg.forces])
         try:

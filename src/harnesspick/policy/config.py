@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import yaml
 from pydantic import Field
@@ -196,7 +196,7 @@ class PolicyConfig(_Model):
         return p
 
 
-def _merge(base: dict, over: dict) -> dict:
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     out = dict(base)
     for k, v in over.items():
         out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
@@ -204,7 +204,7 @@ def _merge(base: dict, over: dict) -> dict:
 
 
 _DEG = math.pi / 180
-ORIGINAL_PRESET: dict = {
+ORIGINAL_PRESET: dict[str, Any] = {
     "swing": {"theta0": (40 * _DEG, 70 * _DEG, 0.0), "delta_theta": 0.0, "omega": 70 * _DEG / 0.5, "n": 1},
     "spin": {"theta5": 75 * _DEG, "omega": 150 * _DEG / 0.5 * 0.6, "n": 2},
     "thresholds": {"f_stop": 2.0, "f_fail": 0.7, "success_margin": 0.1, "tune_f_stop": False, "tune_f_fail": False},

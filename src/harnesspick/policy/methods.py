@@ -27,16 +27,17 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol, cast, runtime_checkable
 
 import numpy as np
 
-from harnesspick.devices.interfaces import DepthCamera
+from harnesspick.devices.interfaces import DepthCamera, Pose
 from harnesspick.perception.bin_roi import bin_roi, crop_frame
 from harnesspick.perception.depth_image import HeightMap, floor_above, height_map_from_frame
 from harnesspick.perception.fge import FGEResult, Grasp, HandModel, detect_grasps
 from harnesspick.policy.closed_loop import AttemptResult, ClosedLoop, Devices, Observer, OpenLoop
 from harnesspick.policy.config import PolicyConfig
+from harnesspick.policy.tuning import OnlineTuner
 
 
 @dataclass
@@ -48,10 +49,10 @@ class RankedGrasp:
     score: float | None = None
 
     @property
-    def pose(self):
+    def pose(self) -> Pose | None:
         return self.grasp.pose
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         d = self.grasp.as_dict()
         d.update({"action": self.action, "ranker_score": self.score})
         return d
@@ -102,7 +103,7 @@ class PickingMethod:
         self.use_ranker_action = use_ranker_action
 
     @property
-    def tuner(self):
+    def tuner(self) -> OnlineTuner:
         return self.policy.tuner
 
     def candidates(self, camera: DepthCamera) -> tuple[list[Any], FGEResult]:
@@ -190,7 +191,7 @@ def method_factory(name: str) -> MethodFactory:
     if not callable(factory):
         raise MethodLoadError(f"method {name!r} (entry point {ep.value}) is not callable (a {type(factory).__name__})")
     _REGISTRY[name] = (available_methods()[name], factory)
-    return factory
+    return cast(MethodFactory, factory)
 
 
 def make_method(name: str, cfg: PolicyConfig | None = None, ranker: Ranker | None = None) -> PickingMethod:

@@ -32,6 +32,7 @@ Readings of the ambiguous points (docs/closed-loop.md):
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -86,12 +87,12 @@ class OnlineTuner:
         if not np.isfinite(self.f_fail):
             self.f_fail = self.cfg.f_fail
 
-    def snapshot(self) -> dict:
+    def snapshot(self) -> dict[str, Any]:
         """The state that matters for the next attempt (JSON-ready)."""
         return {"f_stop": self.f_stop, "f_fail": self.f_fail, "L": list(self.L), "fail_frozen": self.fail_frozen,
                 "stable": self._stable, "last_target": self._last_target}
 
-    def restore(self, state: dict) -> None:
+    def restore(self, state: dict[str, Any]) -> None:
         """Continue from a :meth:`snapshot` (e.g. the last record of an interrupted run)."""
         self.f_stop, self.f_fail = float(state["f_stop"]), float(state["f_fail"])
         self.L = [float(x) for x in state.get("L", [])]
@@ -140,5 +141,5 @@ class OnlineTuner:
         self.history.append(ev)
         return ev
 
-    def history_dicts(self) -> list[dict]:
+    def history_dicts(self) -> list[dict[str, Any]]:
         return [asdict(e) for e in self.history]

@@ -15,13 +15,11 @@ are not reproduced).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 from pydantic import Field
 
 from harnesspick.config_io import ConfigModel
-from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Pose
+from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Pose, Vector
 from harnesspick.primitives.base import PrimitiveLog
 from harnesspick.primitives.guards import ForceGuard
 from harnesspick.primitives.spin import SpinConfig, spin
@@ -58,7 +56,7 @@ def helix_height(action: int, rise: float = 0.10) -> float:
     return 0.0 if action == 0 else (2 if action in (5, 6) else 1) * rise
 
 
-def helix_waypoints(action: int, start: Sequence[float], scale_xy: float = 0.4, rise: float = 0.10) -> np.ndarray:
+def helix_waypoints(action: int, start: Vector, scale_xy: float = 0.4, rise: float = 0.10) -> np.ndarray:
     """TCP positions of an action's helix (empty for the direct lift)."""
     if not 0 <= action < len(ACTIONS):
         raise ValueError(f"action must be 0..6, got {action}")

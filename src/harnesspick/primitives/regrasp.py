@@ -37,7 +37,7 @@ from pydantic import Field
 from scipy.spatial.transform import Rotation
 
 from harnesspick.config_io import ConfigModel
-from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose, as_rotation, as_wxyz
+from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, Gripper, Pose, Vector, as_rotation, as_wxyz
 from harnesspick.primitives.base import PrimitiveLog, still_samples
 from harnesspick.primitives.guards import ContactGuard, ForceGuard
 from harnesspick.primitives.swing import LIMIT_MARGIN
@@ -149,7 +149,7 @@ def regrasp(
         log.forces = guard.samples()
         return log
 
-    def go(arm: Arm, p: Sequence[float], q: np.ndarray, label: str, linear: bool,
+    def go(arm: Arm, p: Vector, q: np.ndarray, label: str, linear: bool,
            contact: ContactGuard | None = None) -> bool:
         def monitor() -> bool:
             return guard() or (contact is not None and contact())

@@ -21,13 +21,12 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
 
 import numpy as np
 from pydantic import Field
 
 from harnesspick.config_io import ConfigModel
-from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, MotionResult
+from harnesspick.devices.interfaces import Arm, ForceTorqueSensor, MotionResult, Vector
 from harnesspick.primitives.base import PrimitiveLog
 from harnesspick.primitives.guards import ForceGuard
 
@@ -51,7 +50,7 @@ MIN_CLEARANCE = 0.02  # m between the hand and the rest of the robot along a str
 
 
 def wrist_targets(
-    arm: Arm, q0: np.ndarray, theta: Sequence[float], sign: float = 1.0
+    arm: Arm, q0: np.ndarray, theta: Vector, sign: float = 1.0
 ) -> tuple[np.ndarray, list[str]]:
     """q0 + sign * theta on J3..J5 within the joint limits: flip a joint's direction if only that fits, else clamp."""
     lo, hi = (np.asarray(x, float) for x in arm.joint_limits())
@@ -132,7 +131,7 @@ def speed_scale_for(arm: Arm, start: np.ndarray, target: np.ndarray, omega: floa
 def swing(
     arm: Arm,
     ft: ForceTorqueSensor,
-    theta: Sequence[float],
+    theta: Vector,
     omega: float,
     n: int,
     bilateral: bool = False,

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from harnesspick.devices.interfaces import Arm, Chest, ForceTorqueSensor, Gripper, MotionResult, Pose
+from harnesspick.devices.interfaces import Arm, Chest, ForceTorqueSensor, Gripper, MotionResult, Pose, Vector
 from harnesspick.primitives.base import PrimitiveLog, hold_still, still_samples
 from harnesspick.primitives.guards import ForceGuard
 from harnesspick.primitives.orientation import level, roll_about_tool, tilt_forward
@@ -41,7 +41,7 @@ def _guarded_log(log: PrimitiveLog, guard: ForceGuard, res, name: str) -> Primit
 
 
 def monitored_move(
-    arm: Arm, ft: ForceTorqueSensor, position: Sequence[float], f_stop: float | None, f_max: float,
+    arm: Arm, ft: ForceTorqueSensor, position: Vector, f_stop: float | None, f_max: float,
     speed_scale: float = 0.4, name: str = "move", linear: bool = True, quaternion: np.ndarray | None = None,
     free_yaw: bool = False,
 ) -> PrimitiveLog:
@@ -123,7 +123,7 @@ def turn_chest(
 
 
 def transport(
-    arm: Arm, ft: ForceTorqueSensor, goal: Sequence[float], f_stop: float | None, f_max: float,
+    arm: Arm, ft: ForceTorqueSensor, goal: Vector, f_stop: float | None, f_max: float,
     speed_scale: float = 0.4, chest: Chest | None = None, chest_yaw: float = 0.0, chest_speed: float = 0.3,
 ) -> PrimitiveLog:
     """Carry the held harness to the TCP position ``goal`` above the goal bin, stopping when Fz > F_stop. The tool
@@ -167,7 +167,7 @@ def put(
 
 
 def put_back(
-    arm: Arm, gripper: Gripper, ft: ForceTorqueSensor, above: Sequence[float], height: float, f_max: float,
+    arm: Arm, gripper: Gripper, ft: ForceTorqueSensor, above: Vector, height: float, f_max: float,
     speed_scale: float = 0.4,
 ) -> PrimitiveLog:
     """Return above the main bin at ``above`` (TCP position, tool down), lower to ``height``, open: the harness
@@ -183,7 +183,7 @@ def put_back(
     return rel
 
 
-def go_home(arm: Arm, home: Sequence[float], speed_scale: float = 0.6) -> PrimitiveLog:
+def go_home(arm: Arm, home: Vector, speed_scale: float = 0.6) -> PrimitiveLog:
     """Joint move back to ``home`` (e.g. the joints recorded at the start of the attempt)."""
     log = PrimitiveLog("home", {"joints": [float(x) for x in home]})
     res = arm.move_joints(np.asarray(home, float), speed_scale=speed_scale)

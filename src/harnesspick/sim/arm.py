@@ -8,12 +8,10 @@ checked for self-collision (:mod:`harnesspick.sim.self_collision`) before it run
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from harnesspick.devices.interfaces import ArmSide, Monitor, MotionResult, Pose, as_rotation, as_wxyz
+from harnesspick.devices.interfaces import ArmSide, Monitor, MotionResult, Pose, Vector, as_rotation, as_wxyz
 from harnesspick.sim.arm_ik import _ArmIK
 from harnesspick.sim.control_config import ControlConfig
 from harnesspick.sim.engine import Simulation
@@ -66,7 +64,7 @@ class SimArm(_JointMover):
             self._ik = _ArmIK(self.side, self.robot_cfg, self.ctrl)
         return self._ik
 
-    def hand_clearance(self, q: Sequence[float] | None = None) -> float:
+    def hand_clearance(self, q: Vector | None = None) -> float:
         """Distance (m) from this arm's hand to its own links J0..J3 and the body at joints ``q`` (default: now).
 
         Negative = the shapes overlap. See :mod:`harnesspick.sim.self_collision`."""

@@ -50,7 +50,7 @@ class _ArmIK:
         arm_dofs = {int(m.jnt_dofadr[m.joint(n).id]) for n in names}
         frozen = [i for i in range(m.nv) if i not in arm_dofs]
         self.constraints = [mink.DofFreezingTask(m, dof_indices=frozen)]
-        self.limits = [mink.ConfigurationLimit(m)]
+        self.limits: list[mink.Limit] = [mink.ConfigurationLimit(m)]
         if ctrl.ik_self_clearance > 0:
             self.limits.append(_self_collision_limit(m, side, ctrl.ik_self_clearance))
         self.arm_q = np.array([m.jnt_qposadr[m.joint(n).id] for n in names])

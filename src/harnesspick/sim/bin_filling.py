@@ -223,6 +223,7 @@ def _release(
             best = (slack, q, lo, hi, pts[:, 2].min())
         if (slack >= 0).all():
             break
+    assert best is not None  # set on the first of the 100 tries
     slack, q, lo, hi, lowest = best
     if (slack < 0).any():
         raise _Rejected(f"harness {i} does not fit in the bin in any tried orientation")

@@ -14,6 +14,7 @@ The policy sees only ``arms``, ``grippers``, ``wrist_ft``, ``chest`` and ``camer
 from __future__ import annotations
 
 from pathlib import Path
+from typing import cast
 
 import mujoco
 import numpy as np
@@ -21,6 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from harnesspick.config_io import load_config_file
 from harnesspick.devices.gravity import GravityCompensatedSensor
+from harnesspick.devices.interfaces import ArmSide
 from harnesspick.sim.bin_filling import FillConfig, SettledBin, add_harnesses, fill_bin, harness_qpos, reload_bin
 from harnesspick.sim.camera import SimDepthCamera, add_camera
 from harnesspick.sim.control_config import ControlConfig
@@ -174,7 +176,7 @@ class SimCell:
     # --- ground truth (the Cell protocol's ``truth``, ``held``, ``slipped``) ---
     def slipped(self, side: str = "right") -> bool:
         """Whether the gripper's grasp constraint slipped since its last grasp (ground truth)."""
-        return bool(self.robot.gripper(side).slipped)
+        return bool(self.robot.gripper(cast(ArmSide, side)).slipped)
 
     # --- evaluation helpers ---
     def finger_geoms(self, side: str) -> list[np.ndarray]:
@@ -189,7 +191,7 @@ class SimCell:
     def held(self, side: str = "right") -> list[int]:
         """Harnesses held by a gripper (ground truth): pinched between both fingers or by its grasp constraint."""
         held = set(self.truth.held_by(self.finger_geoms(side)))
-        body = self.robot.gripper(side).held_body
+        body = self.robot.gripper(cast(ArmSide, side)).held_body
         if body is not None:
             root = self.sim.model.body_rootid[body]
             held.update(i for i, ids in enumerate(self.truth.body_ids) if ids[0] == root)

@@ -27,6 +27,7 @@ they were taken, except the newest, which a tare re-zeroes (it is what ``latest(
 from __future__ import annotations
 
 from collections import deque
+from typing import cast
 
 import mujoco
 import numpy as np
@@ -122,7 +123,9 @@ class SimForceTorqueSensor:
         mujoco.mj_comPos(m, d)
         r = d.site_xmat[self._site].reshape(3, 3)
         com = r.T @ (d.subtree_com[body] - d.site_xpos[self._site])
-        return HandLoad(float(m.body_subtreemass[body]), tuple(float(x) for x in com))
+        return HandLoad(
+            float(m.body_subtreemass[body]), cast("tuple[float, float, float]", tuple(float(x) for x in com))
+        )
 
     def rotation(self) -> np.ndarray:
         """The sensor frame's orientation in the robot base frame (WAIST) now."""

@@ -7,6 +7,9 @@ holds, the link gets the held-link collision bits of :mod:`harnesspick.sim.colli
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import cast
+
 import mujoco
 import numpy as np
 
@@ -106,7 +109,7 @@ class SimGripper:
                                                                         if m_root[b] in {m_root[x] for x in touches[1]}]
             if common:
                 near = {**touches[0], **touches[1]}
-                return max(common, key=near.get)
+                return max(common, key=cast("Callable[[int], int]", near.get))  # every b in common is in near
         return None
 
     def _attach(self) -> bool:

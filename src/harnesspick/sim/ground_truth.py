@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -61,13 +62,13 @@ class GroundTruth:
     def coms(self) -> np.ndarray:
         return np.array([self.com(i) for i in range(self.n)])
 
-    def held_by(self, finger_geoms: list[int] | np.ndarray) -> list[int]:
+    def held_by(self, finger_geoms: Sequence[Sequence[int] | np.ndarray] | np.ndarray) -> list[int]:
         """Harnesses touched by every one of the given finger (pad) geom groups' fingers.
 
         ``finger_geoms`` is a list of two arrays/lists of geom ids (left finger, right finger); a harness
         is held when it touches both.
         """
-        touched = [set(), set()]
+        touched: list[set[int]] = [set(), set()]
         fingers = [set(np.atleast_1d(f).tolist()) for f in finger_geoms]
         d = self.data
         for c in d.contact[: d.ncon]:

@@ -381,7 +381,7 @@ def trunk_length(model: mujoco.MjModel, data: mujoco.MjData, index: int) -> floa
 
 
 def _trunk_ids(model: mujoco.MjModel, index: int) -> list[int]:
-    ids = []
+    ids: list[int] = []
     k = 0
     while True:
         b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"h{index}_t{k}")

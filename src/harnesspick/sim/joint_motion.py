@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from harnesspick.devices.interfaces import Monitor, MotionResult
+from harnesspick.devices.interfaces import Monitor, MotionResult, Vector
 from harnesspick.sim.control_config import ControlConfig
 from harnesspick.sim.engine import Simulation
 
@@ -172,6 +172,8 @@ def _plan_profile(
 class _Group:
     """A set of servoed joints of the simulation, addressed by name."""
 
+    _parts: list[tuple[_Group, int, int]]  # set by __add__ only (a combined group's member groups and their slices)
+
     def __init__(self, sim: Simulation, names: Sequence[str], lower, upper, vmax, amax):
         m = sim.model
         self.sim = sim
@@ -273,6 +275,7 @@ def _execute(
     while t < T - 1e-9:
         if stop_flag[0] or (monitor is not None and monitor()):
             return stopped()
+        assert profile is not None  # T = 0 without one: the loop does not run
         s, sd = profile(min(t + period, T))
         q, dq = path(s)
         group.ramp_to(q, dq * sd, period)
@@ -379,7 +382,7 @@ class _JointMover:
 
     def move_joints(
         self,
-        target: Sequence[float],
+        target: Vector,
         speed_scale: float = 1.0,
         monitor: Monitor | None = None,
         duration: float | None = None,

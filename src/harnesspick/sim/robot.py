@@ -9,12 +9,10 @@ IK in :mod:`harnesspick.sim.arm_ik`, the arms and the chest in :mod:`harnesspick
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import mujoco
 import numpy as np
 
-from harnesspick.devices.interfaces import ArmSide, Monitor, MotionResult
+from harnesspick.devices.interfaces import ArmSide, Monitor, MotionResult, Vector
 from harnesspick.sim.arm import SimArm, SimChest
 from harnesspick.sim.control_config import ControlConfig
 from harnesspick.sim.engine import Simulation
@@ -45,8 +43,8 @@ class SimRobot:
 
     def set_joints(
         self,
-        left: Sequence[float] | None = None,
-        right: Sequence[float] | None = None,
+        left: Vector | None = None,
+        right: Vector | None = None,
         chest: float | None = None,
         forward: bool = True,
     ) -> None:
@@ -76,8 +74,8 @@ class SimRobot:
 
     def move_arms(
         self,
-        left: Sequence[float] | None = None,
-        right: Sequence[float] | None = None,
+        left: Vector | None = None,
+        right: Vector | None = None,
         speed_scale: float = 1.0,
         monitor: Monitor | None = None,
         duration: float | None = None,

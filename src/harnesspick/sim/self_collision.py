@@ -62,6 +62,7 @@ class HandClearance:
             d.qpos[:] = q_full
         d.qpos[self._q] = q_arm
         mujoco.mj_kinematics(m, d)
+        pair: tuple[str, str] | tuple[int, int]
         best, pair = np.inf, ("", "")
         for h, o in self.pairs:
             dist = mujoco.mj_geomDistance(m, d, h, o, self.search, None)

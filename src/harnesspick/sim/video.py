@@ -37,7 +37,10 @@ class VideoRecorder:
         import cv2
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h))
+        # (cv2.VideoWriter_fourcc exists at runtime; the cv2 stubs only declare VideoWriter.fourcc)
+        self._writer = cv2.VideoWriter(
+            str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h)  # type: ignore[attr-defined]
+        )
         if not self._writer.isOpened():
             self._renderer.close()
             raise RuntimeError(f"OpenCV cannot write {self.path} (mp4v codec unavailable)")
