@@ -150,7 +150,7 @@ def _filling_model(layout: CellLayout, harness: HarnessSpec, n: int, rest_seed: 
     spec.option.enableflags &= ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)  # nothing may sleep while pouring
     spec.default.geom.solref = [0.004, 1.0]
     spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1],
-                            contype=2, conaffinity=1)
+                            contype=ENV_CONTYPE, conaffinity=ENV_CONAFFINITY)
     shaker = spec.worldbody.add_body(name="main_bin_shaker", mocap=True)
     add_bin(shaker, layout, layout.main_bin, "main_bin", drop_wall_height=0.6)
     if cfg.stir_duration > 0:

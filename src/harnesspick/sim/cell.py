@@ -25,6 +25,7 @@ from harnesspick.devices.gravity import GravityCompensatedSensor
 from harnesspick.devices.interfaces import ArmSide
 from harnesspick.sim.bin_filling import FillConfig, SettledBin, add_harnesses, fill_bin, harness_qpos, reload_bin
 from harnesspick.sim.camera import SimDepthCamera, add_camera
+from harnesspick.sim.collision_bits import ENV_CONAFFINITY, ENV_CONTYPE
 from harnesspick.sim.control_config import ControlConfig
 from harnesspick.sim.engine import Simulation
 from harnesspick.sim.ft_sensor import FTSensorConfig, SimForceTorqueSensor
@@ -73,8 +74,8 @@ def _cell_spec(cfg: CellConfig, sb: SettledBin) -> mujoco.MjSpec:
     physics_options(spec, cfg.timestep)
     spec.option.iterations = cfg.solver_iterations
     spec.default.geom.solref = [0.004, 1.0]
-    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], contype=2,
-                            conaffinity=1)
+    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1],
+                            contype=ENV_CONTYPE, conaffinity=ENV_CONAFFINITY)
     robot_cfg = cfg.robot.model_copy(update={"waist_pos": cfg.layout.robot_base})
     add_robot(spec, robot_cfg)
     add_bin(spec.worldbody, cfg.layout, cfg.layout.main_bin, "main_bin")

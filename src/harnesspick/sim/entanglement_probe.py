@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 
 from harnesspick.sim.bin_filling import SettledBin, add_harnesses
+from harnesspick.sim.collision_bits import ENV_CONAFFINITY, ENV_CONTYPE
 from harnesspick.sim.engine import Simulation
 from harnesspick.sim.ground_truth import GroundTruth
 from harnesspick.sim.harness import HarnessSpec, add_harness, harness_body_ids
@@ -41,8 +42,8 @@ def probe_model(layout: CellLayout, sb: SettledBin, timestep: float = 0.002) -> 
     spec = mujoco.MjSpec()
     physics_options(spec, timestep)
     spec.default.geom.solref = [0.004, 1.0]
-    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], contype=2,
-                            conaffinity=1)
+    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1],
+                            contype=ENV_CONTYPE, conaffinity=ENV_CONAFFINITY)
     add_bin(spec.worldbody, layout, layout.main_bin, "main_bin")
     add_harnesses(spec.worldbody, sb.harness, sb.n, sb.rest_seed, parked=False)
     spec.worldbody.add_body(name="probe_hand", mocap=True)

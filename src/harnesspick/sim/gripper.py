@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 
 from harnesspick.devices.interfaces import ArmSide
-from harnesspick.sim.collision_bits import HELD_CONAFFINITY, HELD_CONTYPE
+from harnesspick.sim.collision_bits import HARNESS_CONTYPE, HELD_CONAFFINITY, HELD_CONTYPE, ROBOT_CONTYPE
 from harnesspick.sim.control_config import ControlConfig
 from harnesspick.sim.engine import Simulation
 from harnesspick.sim.robot_model import FINGER_JOINTS, GRASP_WELD, GRIPPER_ACTUATOR, HAND_BODY, RobotConfig
@@ -85,7 +85,7 @@ class SimGripper:
             a, b = g[:, side], g[:, 1 - side]
             sel = self._pad_of[a] >= 0
             if harness_only:
-                sel &= ((m.geom_contype[b] & 1) != 0) & ((m.geom_contype[b] & 4) == 0)
+                sel &= ((m.geom_contype[b] & HARNESS_CONTYPE) != 0) & ((m.geom_contype[b] & ROBOT_CONTYPE) == 0)
             pads.append(self._pad_of[a[sel]])
             others.append(b[sel])
             idx.append(np.flatnonzero(sel))
@@ -134,7 +134,7 @@ class SimGripper:
         m.eq_data[self._weld, 6:10] = rel
         m.eq_data[self._weld, 10] = 1.0
         d.eq_active[self._weld] = 1
-        geoms = np.flatnonzero((m.geom_bodyid == body) & (m.geom_contype & 1).astype(bool))
+        geoms = np.flatnonzero((m.geom_bodyid == body) & (m.geom_contype & HARNESS_CONTYPE).astype(bool))
         self._held_bits = (geoms, m.geom_contype[geoms].copy(), m.geom_conaffinity[geoms].copy())
         m.geom_contype[geoms] = HELD_CONTYPE
         m.geom_conaffinity[geoms] = HELD_CONAFFINITY
