@@ -72,6 +72,16 @@ class CellLayout(BaseModel):
         return np.asarray(p_waist, float) + np.asarray(self.robot_base, float)
 
 
+BIN_FLOOR_SLAB = 0.05
+"""m: depth of a bin floor's collision box below its top face (a real tote's floor is ~5 mm, ``BinConfig.wall``).
+
+MuJoCo's contacts are soft: a cable capsule driven hard into a thin box can cross the box's mid-plane, and the contact
+then pushes it out through the bottom. Measured: with the 1 cm floor, a harness struck by the held one during the
+40-harness swing of ``tests/test_sim_stability.py`` ended 20 cm under the main bin's floor; with this slab it stays in
+the bin. Only the top face touches anything in the cell, so nothing rests or slides differently: bins settled on the
+1 cm floor (the shipped ``pour-v2`` bins) are settled bins on this one."""
+
+
 def add_bin(
     parent: mujoco.MjsBody, layout: CellLayout, b: BinConfig, name: str, drop_wall_height: float = 0.0
 ) -> None:
@@ -85,9 +95,10 @@ def add_bin(
     w = b.wall
     common = dict(contype=ENV_CONTYPE, conaffinity=ENV_CONAFFINITY, friction=[b.friction, 0.005, 0.0001])
     rgba = [0.25, 0.45, 0.75, 1]
+    t = max(w, BIN_FLOOR_SLAB)
     parent.add_geom(
-        name=f"{name}_floor", type=mujoco.mjtGeom.mjGEOM_BOX, pos=c - [0, 0, w / 2],
-        size=[sx / 2 + w, sy / 2 + w, w / 2], rgba=rgba, **common,
+        name=f"{name}_floor", type=mujoco.mjtGeom.mjGEOM_BOX, pos=c - [0, 0, t / 2],
+        size=[sx / 2 + w, sy / 2 + w, t / 2], rgba=rgba, **common,
     )
     walls = {
         "xp": ([sx / 2 + w / 2, 0, sz / 2], [w / 2, sy / 2 + w, sz / 2]),
