@@ -133,7 +133,8 @@ def test_demo_and_bin_refuse_a_bad_harness_or_cell_file_before_pouring(tmp_path,
     bad_cell = tmp_path / "cell.yaml"
     bad_cell.write_text("timestep: -1\n")
     for cmd in (["demo", "--out", str(tmp_path / "d")], ["bin"]):
-        for args, word in ((["--harness", "nosuch"], "nosuch"), (["--cell", str(bad_cell)], "timestep")):
+        for args, word in ((["--harness", "nosuch"], "nosuch"), (["--cell", str(bad_cell)], "timestep"),
+                           (["--harness", str(tmp_path / "missing.yaml")], "harness file not found")):
             res = runner.invoke(app, [*cmd, *args])
             assert res.exit_code == 2 and word in res.output, (cmd, res.output)
     assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").iterdir())

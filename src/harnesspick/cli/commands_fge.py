@@ -55,9 +55,8 @@ def fge_command(
         hm = _load(image, px_per_mm, mm_per_level)
         hand = HandModel(finger_width=finger_width / 1e3, finger_length=finger_length / 1e3, opening=opening / 1e3)
         config = FGEConfig(max_grasps=n, angle_step_deg=angle_step)
-    except (OSError, ValueError) as e:
-        console.print(f"[red]error:[/red] {e}")
-        raise typer.Exit(2) from e
+    except (OSError, ValueError) as e:  # the same boxed usage error as every other command
+        raise typer.BadParameter(str(e)) from e
     result = detect_grasps(hm, config, hand)
 
     table = Table(title=f"FGE on {image.name}: {result.message} ({result.timings_ms.get('total', 0):.1f} ms)")

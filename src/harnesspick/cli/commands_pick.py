@@ -161,8 +161,8 @@ def pick_command(
         " entry-point group, or package.module:factory, a callable(harness, n, seed, cell_config) -> Cell"
         " (harnesspick.devices.cell; docs/backends.md)"),
     out: Path | None = typer.Option(
-        None, help="output folder: attempts.jsonl, its run settings, force plots [default: runs/pick/<method>-<task>-"
-        "<harness><n>-seed<seed>]; rerunning into it resumes the run, with other settings is refused"),
+        None, help="output folder: attempts.jsonl, its run settings, force plots (by default runs/pick/<method>-<task>-"
+        "<harness><n>-seed<seed>); rerunning into it resumes the run, with other settings is refused"),
     video: bool = typer.Option(False, help="also write a video per attempt (attempt_XXX.mp4, ~0.1 s per frame)"),
 ) -> None:
     """Run attempts (resuming an interrupted run in the same folder), print outcomes, write records and plots."""

@@ -29,8 +29,9 @@ def demo_command(
                                         " the policy config's initial F_stop)"),
     cell_file: Path | None = typer.Option(None, "--cell", help="simulated cell config YAML/JSON (as for pick --cell)"),
 ) -> None:
-    """Fill a bin (cached after the first run), then pick from it: one closed-loop (Ours-G) attempt, or ``-N``
-    of them one after the other (the Emptying task), with the FGE grasps of the first view, force plots and videos."""
+    """Load the bin (shipped with the package, or poured once and cached), then pick from it: one closed-loop attempt
+    (Ours-G unless --method), or -N of them one after the other (the Emptying task), with the FGE grasps of the
+    first view, force plots and videos."""
     from harnesspick.cli.commands_pick import check_harness, load_configs
     from harnesspick.policy.methods import available_methods
     from harnesspick.sim.cell import SimCell

@@ -145,6 +145,8 @@ def get_harness_spec(name_or_path: str | Path) -> HarnessSpec:
         return load_harness_spec(p)
     if Path(name_or_path).exists():
         return load_harness_spec(name_or_path)
+    if Path(name_or_path).suffix.lower() in (".yaml", ".yml", ".json") or "/" in str(name_or_path):
+        raise ValueError(f"harness file not found: {name_or_path}")
     raise ValueError(f"unknown harness type {name_or_path!r}: presets are {preset_names()}, or give a file path")
 
 
