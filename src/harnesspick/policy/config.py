@@ -39,9 +39,7 @@ __all__ = ["CellPoses", "CircleConfig", "LoopConfig", "PolicyConfig", "RegraspCo
 Vec3 = tuple[float, float, float]
 
 
-_Model = ConfigModel
-
-class ThresholdConfig(_Model):
+class ThresholdConfig(ConfigModel):
     """Force thresholds (tared Fz, N) and their online tuning (Algorithm 2)."""
 
     f_stop: float = Field(3.0, gt=0, description="initial F_stop: entanglement felt, stop the arm")
@@ -60,7 +58,7 @@ class ThresholdConfig(_Model):
     f_max: float = Field(25.0, gt=0, description="safety: |F| above this aborts and opens the gripper")
 
 
-class CellPoses(_Model):
+class CellPoses(ConfigModel):
     """Cell geometry and poses the policy needs (WAIST frame). Defaults: the simulated cell; how each was chosen and
     measured is in docs/closed-loop.md, "Where the poses come from"."""
 
@@ -109,7 +107,7 @@ class CellPoses(_Model):
         return self.main_bin_center[2] + self.main_bin_size[2] + self.safe_clearance
 
 
-class LoopConfig(_Model):
+class LoopConfig(ConfigModel):
     """Algorithm 1's structure, budgets and the readings of its ambiguous points (see docs/closed-loop.md)."""
 
     regrasp_after_transports: int = Field(2, ge=0, description="regrasp when N_transport > this")
@@ -131,7 +129,7 @@ class LoopConfig(_Model):
     empty_width: float = Field(0.002, ge=0, description="gripper width below this after closing: nothing grasped")
 
 
-class PolicyConfig(_Model):
+class PolicyConfig(ConfigModel):
     """Everything a picking policy needs."""
 
     swing: SwingConfig = SwingConfig()

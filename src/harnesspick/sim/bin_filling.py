@@ -34,6 +34,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from harnesspick.devices.errors import HarnesspickError
 from harnesspick.sim.bin_store import (
+    STORE_DIR,
     ShippedBins,
     bin_file_name,
     read_bin_file,
@@ -531,8 +532,6 @@ def _load(path: Path, harness: HarnessSpec, source: str) -> SettledBin:
 def ship_bin(harness: HarnessSpec, n: int, seed: int, root: Path | None = None) -> Path:
     """Pour the bin of (harness, n, seed) with the default layout and filling settings into the shipped store
     (maintainers: ``harnesspick bins build``); an existing file is kept. Returns its path."""
-    from harnesspick.sim.bin_store import STORE_DIR
-
     layout, cfg = CellLayout(), FillConfig()
     key = bin_scene_key(harness, n, seed, layout, cfg)
     path = Path(root or STORE_DIR) / RECIPE / bin_file_name(harness.name, n, seed, key)
