@@ -425,11 +425,11 @@ def test_ik_keeps_the_hand_clear_of_the_arm():
 
 def test_one_large_ik_step_does_not_slow_the_whole_cartesian_line():
     """Waypoints evenly spaced in tool space, one joint step 4x the others (where the IK's self-collision limit
-    engages): the spline's knots follow the joint steps, so its curvature stays near zero on a straight joint path,
-    and the tool-distance limit, spread evenly over the waypoints, still holds on every segment."""
+    engages): the spline's knots follow the joint steps, so its curvature stays near zero on a straight joint path;
+    the tool-distance limit holds on every segment, and the line takes the time the tool limit sets, not more."""
     from scipy.interpolate import CubicSpline
 
-    from harnesspick.sim.joint_motion import _Path, _plan_profile
+    from harnesspick.sim.joint_motion import _Path, _plan_time_law
 
     steps = np.full(30, 0.03)
     steps[20] = 0.12
@@ -437,11 +437,42 @@ def test_one_large_ik_step_does_not_slow_the_whole_cartesian_line():
     path = _Path(q)
     uniform = CubicSpline(np.linspace(0, 1, len(q)), q, axis=0, bc_type="natural")
     d2_uniform = np.abs(uniform(np.linspace(0, 1, 400), 2)).max()
-    assert path.d2.max() < 0.05 * d2_uniform
-    tool_len, v_tool = 0.30, 0.10  # a 0.30 m line at 0.10 m/s, spread evenly over the 30 steps
-    prof = _plan_profile(path, np.full(6, 1.0), np.full(6, 2.0), [(tool_len * path.stretch, v_tool, 1.0)])
-    seg_s = np.diff(path.spline.x)
-    assert np.max(tool_len / 30 / seg_s) * prof.V <= v_tool + 1e-9
+    assert np.abs(path.spline(np.linspace(0, 1, 400), 2)).max() < 0.05 * d2_uniform
+    tool_len, v_tool, a_tool = 0.30, 0.10, 1.0  # a 0.30 m line at 0.10 m/s, spread evenly over the 30 steps
+    law = _plan_time_law(path, np.full(6, 1.0), np.full(6, 2.0), [(tool_len, v_tool, a_tool)])
+    assert law is not None
+    t = np.arange(0.0, law.T, 1e-3)
+    s = np.array([law(x)[0] for x in t])
+    t_knot = np.interp(path.knots, s, t)  # when the motion passes each waypoint
+    seg_speed = tool_len / 30 / np.diff(t_knot)
+    assert seg_speed.max() <= v_tool * 1.01
+    # near time-optimal: the tool line at its limit (cruise plus the ramps at a_tool). The tool distance is modelled
+    # as a spline through its waypoint values at the path's knots, whose ripple over the uneven knots costs ~4 %
+    # (the hand-written timing before TOPP-RA spread the worst segment's rate over the line: 9 % here).
+    ideal = tool_len / v_tool + v_tool / a_tool
+    assert ideal * 0.99 <= law.T <= ideal * 1.05
+
+
+def test_time_law_meets_joint_limits_on_a_curved_path_and_is_time_optimal():
+    """On a curved spline the planned joint speeds and accelerations (including the curvature term q'' s_dot^2) stay
+    within the limits everywhere, and some limit is active: the law is not slower than it must be."""
+    from harnesspick.sim.joint_motion import _Path, _plan_time_law
+
+    s_way = np.linspace(0, 1, 25)
+    q = np.stack([0.8 * np.sin(3 * s_way), 0.5 * np.cos(2 * s_way), s_way, 0 * s_way, 0.3 * s_way**2, -s_way], 1)
+    path = _Path(q)
+    vmax, amax = np.array([1.0, 1.2, 1.5, 1.0, 2.0, 2.0]), np.array([3.0, 3.0, 4.0, 3.0, 5.0, 5.0])
+    law = _plan_time_law(path, vmax, amax)
+    assert law is not None
+    h = 1e-3
+    t = np.arange(0.0, law.T, h)
+    s = np.array([law(x)[0] for x in t])
+    qt = path.spline(s)
+    qd = np.diff(qt, axis=0) / h
+    qdd = np.diff(qd, axis=0) / h
+    assert (np.abs(qd).max(0) <= vmax * 1.01).all()
+    assert (np.abs(qdd).max(0) <= amax * 1.02).all()
+    assert max((np.abs(qd).max(0) / vmax).max(), (np.abs(qdd).max(0) / amax).max()) > 0.95
 
 
 def test_the_two_arms_collide_with_each_other_and_the_right_wrist_feels_it():

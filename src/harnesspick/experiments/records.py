@@ -34,9 +34,10 @@ def attempt_record(
     tracker = TruthTracker(cell) if has_truth else None
     before = list(cell.truth.locations()) if has_truth else None
     t_wall, t_sim = time.perf_counter(), cell.time
+    phases = _PhaseClock(cell, tracker)
     diverged = False
     try:
-        res = method.attempt(Devices.of_cell(cell), cell.camera, tracker)
+        res = method.attempt(Devices.of_cell(cell), cell.camera, phases if phases.active else tracker)
     except Exception as e:  # noqa: BLE001 - a crashing attempt is a record, not a lost run
         diverged = isinstance(e, SimulationDiverged)
         res = AttemptResult(outcome="diverged" if diverged else "error", message=f"{type(e).__name__}: {e}")
@@ -59,7 +60,40 @@ def attempt_record(
         rec["truth_note"] = NO_TRUTH_NOTE
     rec["wall_s"] = time.perf_counter() - t_wall
     rec["sim_s"] = cell.time - t_sim
+    if phases.active:
+        rec["phases"] = phases.phases
     return rec, res
+
+
+class _PhaseClock:
+    """Observer: what each primitive cost, from the simulation's step totals (simulated cells only).
+
+    Per primitive (the time since the previous one ended, so the first includes the grasp detection): simulated
+    seconds, wall seconds in all and inside the physics steps, and the mean awake bodies, awake kinematic trees (one
+    per harness, one for the robot) and contacts per step. Passes every call on to ``then`` (the truth tracker)."""
+
+    def __init__(self, cell: Any, then: TruthTracker | None):
+        sim = getattr(cell, "sim", None)
+        self.stats = getattr(sim, "stats", None)
+        self.active = self.stats is not None
+        self.timestep = float(sim.timestep) if sim is not None and self.active else 0.0
+        self.then = then
+        self.phases: list[dict] = []
+        self._mark()
+
+    def _mark(self) -> None:
+        self._wall = time.perf_counter()
+        self._steps = self.stats.snapshot() if self.stats is not None else None
+
+    def __call__(self, name: str, log: Any) -> None:
+        if self.then is not None:
+            self.then(name, log)
+        if self.stats is None or self._steps is None:
+            return
+        cost = self.stats.since(self._steps, self.timestep)
+        cost["step_wall_s"] = cost.pop("wall_s")
+        self.phases.append({"primitive": name, "wall_s": round(time.perf_counter() - self._wall, 4), **cost})
+        self._mark()
 
 
 def _truth(n_goal: int, mode: str | None, why: str, before: list[str] | None, after: list[str] | None,

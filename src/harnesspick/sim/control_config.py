@@ -15,12 +15,14 @@ Control model (documented choices):
   between, so Python runs once per period, never per physics step, yet the setpoint does not step (a stepped
   setpoint shook the wrist with ~200 rad/s^2 of 100 Hz ripple at full speed).
 * **Trajectories**: a path in joint space (a straight line for joint moves; a cubic spline through IK waypoints
-  for Cartesian moves) timed by one trapezoidal profile on the path parameter, so all joints start and stop
-  together (synchronised). The profile respects every joint's speed limit (fact sheet, VRML uvlimit) and
-  acceleration limit (default: full speed reached in ``acc_time`` = 0.2 s, an estimate; the MoveIt 1.5 rad/s^2
-  is far too slow for the paper's swing), including the path-curvature term for splines. The trapezoid is
-  smoothed by a 40 ms moving average (jerk-limited) so the servo does not overshoot the acceleration limit.
-  ``speed_scale`` time-scales the motion: speeds x s, accelerations x s^2.
+  for Cartesian moves) timed by its time-optimal parametrisation s(t) (TOPP-RA, the ``toppra`` library), so all
+  joints start and stop together (synchronised) and at every point of the path some limit is active: every
+  joint's speed limit (fact sheet, VRML uvlimit) and acceleration limit (default: full speed reached in
+  ``acc_time`` = 0.2 s, an estimate; the MoveIt 1.5 rad/s^2 is far too slow for the paper's swing), with the
+  path-curvature term q'' s_dot^2 where it matters instead of everywhere, and for Cartesian moves the tool's
+  speed and acceleration. On a straight joint line this is the trapezoid. s(t) is smoothed by a 40 ms moving
+  average (jerk-limited) so the servo does not overshoot the acceleration limit. ``speed_scale`` scales the
+  limits: speeds x s, accelerations x s^2.
 * **Stop**: when the monitor returns True (or :meth:`~harnesspick.sim.arm.SimArm.stop` is called) the servos are
   set to **hold the measured position** with zero velocity; the stiff servo (32 Hz, damping ratio 1.3) brakes the
   joints within about one control period; the call returns after that period with the arm held there (see

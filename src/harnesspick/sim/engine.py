@@ -9,8 +9,9 @@ handler of its own first. Each divergence the engine detects is logged on ``harn
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
@@ -53,6 +54,32 @@ class _Hook:
     next_t: float
 
 
+@dataclass
+class StepStats:
+    """Running totals of what the physics steps cost (since the simulation was made): steps, wall seconds inside
+    :meth:`Simulation.step` (physics, hooks and checks), and per-step sums of the awake bodies, awake kinematic trees
+    (one per harness, one for the robot) and contacts, for the per-phase costs of an attempt (:meth:`since`)."""
+
+    steps: int = 0
+    wall_s: float = 0.0
+    awake_bodies: int = 0
+    awake_trees: int = 0
+    contacts: int = 0
+
+    def snapshot(self) -> StepStats:
+        return replace(self)
+
+    def since(self, earlier: StepStats, timestep: float) -> dict[str, float]:
+        """The cost between ``earlier`` (a :meth:`snapshot`) and now: simulated and wall seconds, and the mean
+        awake bodies, awake trees and contacts per step."""
+        n = self.steps - earlier.steps
+        k = 1.0 / max(n, 1)
+        return {"sim_s": round(n * timestep, 4), "wall_s": round(self.wall_s - earlier.wall_s, 4),
+                "awake_bodies": round((self.awake_bodies - earlier.awake_bodies) * k, 1),
+                "awake_trees": round((self.awake_trees - earlier.awake_trees) * k, 2),
+                "contacts": round((self.contacts - earlier.contacts) * k, 1)}
+
+
 class Simulation:
     """A MuJoCo model and data with checked stepping.
 
@@ -67,6 +94,7 @@ class Simulation:
         self.data = data if data is not None else mujoco.MjData(model)
         self.max_speed = max_speed
         self._hooks: list[_Hook] = []
+        self.stats = StepStats()
         # MuJoCo resets the state silently on these; any new one means the run is invalid.
         self._bad_warnings = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
                                                mujoco.mjtWarning.mjWARN_BADQPOS)]
@@ -95,8 +123,14 @@ class Simulation:
         """Advance ``n`` physics steps, running due hooks and checking for divergence."""
         m, d = self.model, self.data
         hooks = self._hooks
+        st = self.stats
+        tic = time.perf_counter()
+        bodies = trees = contacts = 0
         for _ in range(n):
             mujoco.mj_step(m, d)
+            bodies += d.nbody_awake
+            trees += d.ntree_awake
+            contacts += d.ncon
             if hooks:
                 t = d.time + 1e-9
                 for h in hooks:
@@ -104,6 +138,11 @@ class Simulation:
                         h.next_t += h.period
                         h.fn()
         self.check()
+        st.steps += n
+        st.awake_bodies += bodies
+        st.awake_trees += trees
+        st.contacts += contacts
+        st.wall_s += time.perf_counter() - tic
 
     def step_for(self, seconds: float) -> None:
         """Advance by (at least) ``seconds`` of simulated time."""
@@ -122,11 +161,13 @@ class Simulation:
             )
         if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
             raise self._diverged(f"non-finite state at t={d.time:.3f} s")
-        if self.model.nbody > 1:
-            speed = body_speeds(self.model, d)
+        awake = d.body_awake_ind[: d.nbody_awake]  # a sleeping body does not move
+        awake = awake[awake > 0]
+        if awake.size:
+            speed = body_speeds(self.model, d, awake)
             vmax = float(speed.max())
             if vmax > self.max_speed:
-                body = int(speed.argmax()) + 1
+                body = int(awake[speed.argmax()])
                 name = mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, body) or str(body)
                 raise self._diverged(
                     f"body '{name}' moves at {vmax:.1f} m/s (> {self.max_speed} m/s) at t={d.time:.3f} s"

@@ -1,17 +1,18 @@
 """Joint-space motion of the simulated NEXTAGE: paths, time profiles, servoed joint groups and their executor.
 
 A motion is a path q(s), s in [0, 1] (:class:`_Path`: a straight joint line or a cubic spline through IK
-waypoints), timed by a smoothed trapezoid s(t) (:class:`_Profile`, :func:`_plan_profile`) within the joints'
-speed/acceleration limits, and run by :func:`_execute` on a :class:`_Group` of intvelocity servos, one setpoint
-per control period. :class:`_JointMover` is the joint-move logic the arms and the chest share. Joint values in
-rad, speeds in rad/s, accelerations in rad/s^2, times in s (simulation time). The control model is described
-in :mod:`harnesspick.sim.control_config`.
+waypoints), timed by the time-optimal s(t) within the joints' speed/acceleration limits (TOPP-RA, ``toppra``;
+:class:`_TimeLaw`, :func:`_plan_time_law`), smoothed against jerk, and run by :func:`_execute` on a
+:class:`_Group` of intvelocity servos, one setpoint per control period. :class:`_JointMover` is the joint-move logic
+the arms and the chest share. Joint values in rad, speeds in rad/s, accelerations in rad/s^2, times in s
+(simulation time). The control model is described in :mod:`harnesspick.sim.control_config`.
 """
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
-from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -20,8 +21,10 @@ from harnesspick.devices.interfaces import Monitor, MotionResult, Vector
 from harnesspick.sim.control_config import ControlConfig
 from harnesspick.sim.engine import Simulation
 
+log = logging.getLogger(__name__)
+
 # --------------------------------------------------------------------------------------------------------------
-# Paths and time profiles
+# Paths and their timing
 
 
 class _Path:
@@ -30,32 +33,28 @@ class _Path:
     Spline knots: each step between waypoints gets the larger of its share of the joint-space length and of the
     waypoint count (then normalised). The waypoints of a Cartesian line are evenly spaced in tool space, but the IK
     can take one much larger joint step among them (measured: 0.1 rad among 0.03 rad steps where the IK's
-    self-collision limit engaged); with uniform knots that step made the spline's curvature, and so the whole
-    motion's duration, 10-40x larger (100 s transports). ``stretch`` >= 1 is how much faster than uniform the
-    path runs through its waypoints anywhere, so limits on quantities spread evenly over the waypoints (tool
-    distance and angle) stay exact when multiplied by it.
+    self-collision limit engaged); with uniform knots that step made the spline's curvature 10-40x larger. ``knots``
+    are the waypoints' s values, so quantities spread evenly over the waypoints (tool distance and angle) are known at
+    every knot.
     """
 
     def __init__(self, waypoints: np.ndarray):
         self.q = np.asarray(waypoints, dtype=float)
         n = len(self.q)
         self.linear = n == 2
-        self.stretch = 1.0
         if self.linear:
+            self.knots = np.array([0.0, 1.0])
             self.d = self.q[1] - self.q[0]
             self.d1 = np.abs(self.d)
-            self.d2 = np.zeros_like(self.d)
         else:
             step = np.linalg.norm(np.diff(self.q, axis=0), axis=1)
             share = np.maximum(step / max(float(step.sum()), 1e-12), 1.0 / (n - 1))
             share /= share.sum()
-            self.stretch = float(np.max((1.0 / (n - 1)) / share))
-            knots = np.concatenate([[0.0], np.cumsum(share)])
-            knots[-1] = 1.0
-            self.spline = CubicSpline(knots, self.q, axis=0, bc_type="natural")
+            self.knots = np.concatenate([[0.0], np.cumsum(share)])
+            self.knots[-1] = 1.0
+            self.spline = CubicSpline(self.knots, self.q, axis=0, bc_type="natural")
             ss = np.linspace(0.0, 1.0, max(200, 8 * n))
             self.d1 = np.abs(self.spline(ss, 1)).max(axis=0)
-            self.d2 = np.abs(self.spline(ss, 2)).max(axis=0)
 
     def __call__(self, s: float) -> tuple[np.ndarray, np.ndarray]:
         """Position and derivative dq/ds at s."""
@@ -64,105 +63,160 @@ class _Path:
         return self.spline(s), self.spline(s, 1)
 
 
-@dataclass
-class _Profile:
-    """s(t) from 0 to 1: a trapezoid (peak rate V, acceleration A) smoothed by a moving average over ``tau``.
+_STILL = 1e-6
+"""A path coordinate (rad, m) that moves less than this does not move: far below the servo's precision, and TOPP-RA's
+rate bound v / |q'| turns numerically meaningless on it."""
 
-    The moving average keeps |ds/dt| <= V and |d2s/dt2| <= A, limits the jerk to A/tau and lengthens the
-    motion by tau. Without it, the PD servo overshoots each acceleration step by ~13 % (the zero of its
-    closed loop), so the measured acceleration would exceed the planned limit.
+
+class _TimeLaw:
+    """s(t) from 0 to 1: the time-optimal parametrisation of a path, smoothed by a moving average over ``tau``.
+
+    Built from TOPP-RA's grid (s_i, ds/dt_i; constant d2s/dt2 between grid points) and sampled every ``_H`` s.
+    ``stretch`` k >= 1 runs the same law k times slower (speeds / k, accelerations / k^2). The moving average keeps
+    |ds/dt| and |d2s/dt2| within the law's bounds, limits the jerk to the acceleration over ``tau`` and lengthens
+    the motion by ``tau``: without it the PD servo overshoots each acceleration step by ~13 % (the zero of its closed
+    loop), so the measured acceleration would exceed the planned limit. ``T`` is the duration (s), ``Tr`` the
+    duration before smoothing.
     """
 
-    V: float
-    A: float
-    tau: float = 0.0
+    _H = 1e-3  # sampling interval of the law (s): a tenth of the control period
 
-    def __post_init__(self) -> None:
-        if self.V * self.V / self.A >= 1.0:  # triangular: never reaches V
-            self.V = float(np.sqrt(self.A))
-            self.ta = self.V / self.A
-            self.Tr = 2 * self.ta
-        else:
-            self.ta = self.V / self.A
-            self.Tr = 1.0 / self.V + self.ta
-        self.T = self.Tr + self.tau
-        self._i1 = self.A * self.ta**3 / 6
-        t1 = self.Tr - self.ta
-        self._i2 = self._i1 + 0.5 * self.A * self.ta**2 * (t1 - self.ta) + 0.5 * self.V * (t1 - self.ta) ** 2
-        self._i3 = self._i2 + self.ta - self.A * self.ta**3 / 6
+    def __init__(self, s_grid: np.ndarray, sd_grid: np.ndarray, tau: float = 0.0, stretch: float = 1.0):
+        self.s_grid, self.sd_grid, self.tau, self.k = s_grid, sd_grid, float(tau), float(stretch)
+        ds = np.diff(s_grid)
+        sd0, sd1 = sd_grid[:-1] / self.k, sd_grid[1:] / self.k
+        dt = 2.0 * ds / np.maximum(sd0 + sd1, 1e-12)
+        acc = (sd1 - sd0) / np.maximum(dt, 1e-12)
+        t_grid = np.concatenate([[0.0], np.cumsum(dt)])
+        self.Tr = float(t_grid[-1])
+        h = self._H
+        t = np.arange(0.0, self.Tr + h, h)
+        i = np.clip(np.searchsorted(t_grid, t, side="right") - 1, 0, len(ds) - 1)
+        r = np.clip(t - t_grid[i], 0.0, dt[i])
+        s = np.minimum(s_grid[i] + sd0[i] * r + 0.5 * acc[i] * r * r, 1.0)
+        sd = np.maximum(sd0[i] + acc[i] * r, 0.0)
+        s[-1], sd[-1] = 1.0, 0.0
+        n_tau = int(round(self.tau / h))
+        if n_tau > 0:  # box average over the n_tau + 1 samples up to t: 0 before the start, 1 after the end
+            box = np.ones(n_tau + 1) / (n_tau + 1)
+            s = np.convolve(np.concatenate([np.zeros(n_tau), s, np.ones(n_tau)]), box, mode="valid")
+            sd = np.convolve(np.concatenate([np.zeros(n_tau), sd, np.zeros(n_tau)]), box, mode="valid")
+        self._s, self._sd = s, sd
+        self.T = (len(s) - 1) * h
 
-    def _raw(self, t: float) -> tuple[float, float]:
-        V, A, ta, T = self.V, self.A, self.ta, self.Tr
-        if t <= 0.0:
-            return 0.0, 0.0
-        if t >= T:
-            return 1.0, 0.0
-        if t < ta:
-            return 0.5 * A * t * t, A * t
-        if t > T - ta:
-            r = T - t
-            return 1.0 - 0.5 * A * r * r, A * r
-        return 0.5 * A * ta * ta + V * (t - ta), V
-
-    def _integral(self, t: float) -> float:
-        """Integral of the raw s from 0 to t."""
-        A, ta, Tr = self.A, self.ta, self.Tr
-        t1 = Tr - ta
-        if t <= 0.0:
-            return 0.0
-        if t < ta:
-            return A * t**3 / 6
-        if t <= t1:
-            return self._i1 + 0.5 * A * ta * ta * (t - ta) + 0.5 * self.V * (t - ta) ** 2
-        if t < Tr:
-            r = Tr - t
-            return self._i2 + (t - t1) - A * (ta**3 - r**3) / 6
-        return self._i3 + (t - Tr)
+    def stretched(self, k: float) -> _TimeLaw:
+        """The same law run ``k`` times slower (k >= 1)."""
+        return _TimeLaw(self.s_grid, self.sd_grid, self.tau, self.k * k)
 
     def __call__(self, t: float) -> tuple[float, float]:
-        """s and ds/dt at time t."""
-        tau = self.tau
-        if tau <= 0.0:
-            return self._raw(t)
+        """s and ds/dt at time t (s from the start)."""
         if t >= self.T:
             return 1.0, 0.0
-        s = (self._integral(t) - self._integral(t - tau)) / tau
-        sd = (self._raw(t)[0] - self._raw(t - tau)[0]) / tau
-        return s, sd
+        if t <= 0.0:
+            return 0.0, 0.0
+        x = t / self._H
+        j = int(x)
+        f = x - j
+        s = (1 - f) * self._s[j] + f * self._s[j + 1]
+        sd = (1 - f) * self._sd[j] + f * self._sd[j + 1]
+        return float(s), float(sd)
 
 
-def _plan_profile(
+def _toppra_grid(
+    path: _Path, vmax: np.ndarray, amax: np.ndarray, extra: Sequence[tuple[float, float, float]]
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Time-optimal (s_i, ds/dt_i) on a grid over [0, 1] by TOPP-RA, at rest at both ends.
+
+    The path is augmented by one coordinate per ``extra`` (length, v_limit, a_limit) quantity that grows evenly over
+    the waypoints (tool distance, tool angle), so its speed and acceleration limits are joint limits of the augmented
+    path. Between grid points TOPP-RA's constraints hold at the points only; the solution is checked on 4 points per
+    grid interval and solved again with the limits scaled down by the worst excess (at most 3 times). A straight line
+    gets its closed-form optimum, the trapezoid.
+    """
+    import toppra
+
+    n = len(path.q)
+    u = np.linspace(0.0, 1.0, n)[:, None]
+    cols = [path.q] + [length * u for length, _v, _a in extra]
+    wp = np.hstack(cols)
+    v = np.concatenate([vmax, [e[1] for e in extra]])
+    a = np.concatenate([amax, [e[2] for e in extra]])
+    keep = np.ptp(wp, axis=0) > _STILL  # a coordinate that does not move constrains nothing
+    if not keep.any():
+        return None
+    wp, v, a = wp[:, keep], v[keep], a[keep]
+    spline = toppra.SplineInterpolator(path.knots, wp, bc_type="natural")
+    grid = np.linspace(0.0, 1.0, int(min(1000, max(100, 10 * (n - 1)))) + 1)
+    check = np.linspace(0.0, 1.0, 4 * (len(grid) - 1) + 1)
+    d1, d2 = spline(check, 1), spline(check, 2)
+    if path.linear:  # no curvature: the time-optimal law is the trapezoid, in closed form
+        return _trapezoid_grid(grid, d1, d2, v, a)
+    try:
+        return _toppra_solve(spline, grid, check, d1, d2, v, a)
+    except RuntimeError as e:  # numerically: not seen on a real path, but a motion must not fail for it
+        log.warning("%s; timed by a trapezoid within the worst point's limits instead", e)
+        return _trapezoid_grid(grid, d1, d2, v, a)
+
+
+def _toppra_solve(
+    spline: Any, grid: np.ndarray, check: np.ndarray, d1: np.ndarray, d2: np.ndarray, v: np.ndarray, a: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """TOPP-RA on ``grid``, checked on ``check`` (path derivatives d1, d2 there) and re-solved if it exceeds."""
+    import toppra.algorithm
+    import toppra.constraint
+
+    scale_v = scale_a = 1.0
+    for _ in range(4):
+        constraints = [
+            toppra.constraint.JointVelocityConstraint(np.stack([-v * scale_v, v * scale_v], axis=1)),
+            toppra.constraint.JointAccelerationConstraint(np.stack([-a * scale_a, a * scale_a], axis=1)),
+        ]
+        algo = toppra.algorithm.TOPPRA(constraints, spline, gridpoints=grid, solver_wrapper="seidel")
+        sdd, sd, _ = algo.compute_parameterization(0.0, 0.0)
+        if sd is None or not np.all(np.isfinite(sd)) or not np.all(np.isfinite(sdd)):
+            raise RuntimeError(f"TOPP-RA found no time parametrisation of a path ({len(d1[0])} coordinates)")
+        sd = np.maximum(sd, 0.0)
+        # the grid solution between its points: constant d2s/dt2 per interval
+        i = np.clip(np.searchsorted(grid, check, side="right") - 1, 0, len(grid) - 2)
+        x = np.maximum(sd[i] ** 2 + 2.0 * sdd[i] * (check - grid[i]), 0.0)
+        rate = np.sqrt(x)[:, None]
+        over_v = float(np.max(np.abs(d1 * rate) / v))
+        over_a = float(np.max(np.abs(d2 * rate**2 + d1 * sdd[i][:, None]) / a))
+        if over_v <= 1.0 + 1e-3 and over_a <= 1.0 + 1e-3:
+            break
+        scale_v /= max(over_v, 1.0)
+        scale_a /= max(over_a, 1.0)
+    return grid, sd
+
+
+def _trapezoid_grid(
+    grid: np.ndarray, d1: np.ndarray, d2: np.ndarray, v: np.ndarray, a: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """A trapezoid on s within every limit at once, from the worst point of the path (|q'| and |q''| maxima; at most
+    half of each acceleration budget left to the curvature term). Time-optimal on a straight line (q'' = 0); slower
+    than TOPP-RA on a curved path, but never infeasible."""
+    m1, m2 = np.abs(d1).max(axis=0), np.abs(d2).max(axis=0)
+    rate = float(np.min(v / np.maximum(m1, 1e-12)))
+    rate = min(rate, float(np.min(np.sqrt(0.5 * a / np.maximum(m2, 1e-12)))))
+    acc = float(np.min((a - m2 * rate * rate) / np.maximum(m1, 1e-12)))
+    sd = np.sqrt(np.minimum(2.0 * acc * np.minimum(grid, 1.0 - grid), rate * rate))
+    return grid, sd
+
+
+def _plan_time_law(
     path: _Path,
     vmax: np.ndarray,
     amax: np.ndarray,
     extra: Sequence[tuple[float, float, float]] = (),
     tau: float = 0.0,
-) -> _Profile | None:
-    """Fastest trapezoid on s meeting |q'|V <= v and |q''|V^2 + |q'|A <= a per joint.
-
-    ``extra``: (length, v_limit, a_limit) of other path quantities linear in s (tool distance, tool angle).
-    Returns None for a zero-length path.
-    """
-    d1, d2 = path.d1, path.d2
-    moving = d1 > 1e-9
-    cands_v = [float(np.min(vmax[moving] / d1[moving]))] if moving.any() else []
-    for length, v, _a in extra:
-        if length > 1e-9:
-            cands_v.append(v / length)
-    if not cands_v:
+) -> _TimeLaw | None:
+    """Fastest s(t) meeting |q'| ds/dt <= v and |q'' (ds/dt)^2 + q' d2s/dt2| <= a per joint (and per ``extra``
+    quantity: length, v_limit, a_limit, linear in the waypoint index), smoothed over ``tau``. None for a path that
+    does not move."""
+    found = _toppra_grid(path, vmax, amax, [e for e in extra if e[0] > _STILL])
+    if found is None:
         return None
-    V = min(cands_v)
-    curved = d2 > 1e-9
-    if curved.any():  # keep the curvature term to at most half of each joint's acceleration budget
-        V = min(V, float(np.min(np.sqrt(0.5 * amax[curved] / d2[curved]))))
-    cands_a = []
-    if moving.any():
-        cands_a.append(float(np.min((amax[moving] - d2[moving] * V * V) / d1[moving])))
-    for length, _v, a in extra:
-        if length > 1e-9:
-            cands_a.append(a / length)
-    A = min(cands_a)
-    return _Profile(V, A, tau)
+    return _TimeLaw(*found, tau=tau)
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -252,7 +306,7 @@ def _brake(group: _Group, ctrl: ControlConfig, n_sub: int, period: float) -> Non
 def _execute(
     group: _Group,
     path: _Path,
-    profile: _Profile | None,
+    profile: _TimeLaw | None,
     ctrl: ControlConfig,
     monitor: Monitor | None,
     stop_flag: list[bool],
@@ -315,7 +369,7 @@ class _JointMover:
     group: _Group
     ctrl: ControlConfig
     _stop: list[bool]
-    last_plan: tuple[float, _Path, _Profile | None]
+    last_plan: tuple[float, _Path, _TimeLaw | None]
 
     def joint_positions(self) -> np.ndarray:
         """Measured joint angles (rad)."""
@@ -354,12 +408,11 @@ class _JointMover:
         path = _Path(waypoints)
         vmax = g.vmax * c.vel_margin * s
         amax = g.amax * c.acc_margin * s * s
-        extra = [(length * path.stretch, v * s, a * s * s) for length, v, a in extra]
-        prof = _plan_profile(path, vmax, amax, extra, c.jerk_time)
+        extra = [(length, v * s, a * s * s) for length, v, a in extra]
+        prof = _plan_time_law(path, vmax, amax, extra, c.jerk_time)
         if prof is not None and duration is not None:
             if duration > prof.T:
-                k = (duration - prof.tau) / prof.Tr
-                prof = _Profile(prof.V / k, prof.A / (k * k), prof.tau)
+                prof = prof.stretched((duration - prof.tau) / prof.Tr)
             elif duration < prof.T - 1e-9:
                 msg = _join(msg, f"duration {duration:.3f} s too short for the limits, took {prof.T:.3f} s")
         refused = "" if checked else self._check_path(waypoints)

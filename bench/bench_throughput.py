@@ -1,0 +1,118 @@
+"""Attempts per CPU-hour of the simulated cell: Ours-G, Standard task, 40 medium harnesses (the paper's densest).
+
+Runs chains of Standard-task attempts (one chain per seed, each on the shipped bin of its seed, refilled from the
+shipped pool after a success) twice: one worker process running the chains one after the other, then the same chains
+in a pool of 2 processes at once. The work is the same both times (same bins, same seeds; the simulation is
+deterministic on one machine), so ``speedup_2_workers`` = wall(1 worker) / wall(2 workers). A long attempt (many
+swings, a regrasp) counts as it comes. Prints each attempt, the cost per primitive (simulated s, wall s, awake bodies,
+awake trees, contacts per step) and ends with one JSON line:
+
+    {"attempts": n, "attempts_per_cpu_hour": a, "sim_s_per_attempt": s, "wall_s_per_attempt": w,
+     "speedup_2_workers": x, ...}
+
+``attempts_per_cpu_hour`` = attempts / (wall hours x processes) of the 1-worker run, refills included (they run in
+the same process). The physics step is single-threaded, so a core per process is the unit.
+
+    python bench/bench_throughput.py [--seeds 0 1] [--attempts 3] [--n 40] [--method Ours-G] [--no-2-workers]
+    python bench/bench_throughput.py --quick          # 5 medium, 2 chains of 1 attempt: a smoke run
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from collections import defaultdict
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from harnesspick.experiments.runner import run_attempts
+
+
+def run_chain(method: str, n_objects: int, seed: int, attempts: int, out_dir: str) -> dict:
+    """One Standard-task chain in this process; its records and wall time."""
+    out = Path(out_dir) / f"{method}-n{n_objects}-seed{seed}.jsonl"
+    tic = time.perf_counter()
+    recs = run_attempts(method, attempts, out, harness="medium", n_objects=n_objects, seed=seed, task="standard")
+    return {"seed": seed, "wall_s": time.perf_counter() - tic, "records": recs}
+
+
+def run_all(method: str, n_objects: int, seeds: list[int], attempts: int, workers: int) -> tuple[float, list[dict]]:
+    """All chains in a pool of ``workers`` processes (fresh ones, so nothing is warm from an earlier run)."""
+    with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(workers) as pool:
+        tic = time.perf_counter()
+        futures = [pool.submit(run_chain, method, n_objects, s, attempts, tmp) for s in seeds]
+        chains = [f.result() for f in futures]
+        return time.perf_counter() - tic, chains
+
+
+def phase_table(records: list[dict]) -> dict[str, dict[str, float]]:
+    """Per primitive name: calls, simulated and wall seconds in all, mean awake trees / bodies / contacts per step
+    (weighted by simulated time)."""
+    acc: dict[str, dict[str, float]] = defaultdict(lambda: defaultdict(float))
+    for r in records:
+        for ph in r.get("phases", []):
+            a = acc[ph["primitive"]]
+            a["calls"] += 1
+            a["sim_s"] += ph["sim_s"]
+            a["wall_s"] += ph["wall_s"]
+            a["step_wall_s"] += ph["step_wall_s"]
+            for k in ("awake_trees", "awake_bodies", "contacts"):
+                a[k] += ph[k] * ph["sim_s"]
+    out = {}
+    for name, a in sorted(acc.items(), key=lambda kv: -kv[1]["wall_s"]):
+        w = 1.0 / max(a["sim_s"], 1e-9)
+        out[name] = {"calls": int(a["calls"]), "sim_s": round(a["sim_s"], 1), "wall_s": round(a["wall_s"], 1),
+                     "step_wall_s": round(a["step_wall_s"], 1),
+                     "awake_trees": round(a["awake_trees"] * w, 1), "awake_bodies": round(a["awake_bodies"] * w),
+                     "contacts": round(a["contacts"] * w)}
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--method", default="Ours-G")
+    ap.add_argument("--n", type=int, default=40, help="medium harnesses in the bin")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="one Standard-task chain per seed")
+    ap.add_argument("--attempts", type=int, default=3, help="attempts per chain")
+    ap.add_argument("--no-2-workers", action="store_true", help="skip the 2-worker run (no speedup figure)")
+    ap.add_argument("--quick", action="store_true", help="5 harnesses, 1 attempt per chain: a smoke run")
+    a = ap.parse_args()
+    if a.quick:
+        a.n, a.attempts = 5, 1
+    wall1, chains = run_all(a.method, a.n, a.seeds, a.attempts, 1)
+    records = [r for c in chains for r in c["records"]]
+    for c in chains:
+        for r in c["records"]:
+            refill = r.get("reload", {}).get("wall_s")
+            print(f"seed {c['seed']} attempt {r['attempt']}: {r['outcome']:<16} sim {r['sim_s']:6.1f} s, wall "
+                  f"{r['wall_s']:6.1f} s" + (f", refill {refill:.2f} s" if refill is not None else ""))
+    table = phase_table(records)
+    print(f"{'primitive':<18}{'calls':>6}{'sim s':>8}{'wall s':>8}{'step s':>8}{'trees':>7}{'bodies':>8}"
+          f"{'contacts':>9}")
+    for name, t in table.items():
+        print(f"{name:<18}{t['calls']:>6}{t['sim_s']:>8}{t['wall_s']:>8}{t['step_wall_s']:>8}{t['awake_trees']:>7}"
+              f"{t['awake_bodies']:>8}{t['contacts']:>9}")
+    n_att = len(records)
+    wall2 = None
+    if not a.no_2_workers:
+        wall2, chains2 = run_all(a.method, a.n, a.seeds, a.attempts, 2)
+        same = [r["outcome"] for c in chains2 for r in c["records"]] == [r["outcome"] for r in records]
+        print(f"1 worker {wall1:.0f} s, 2 workers {wall2:.0f} s (same outcomes: {same})")
+    print(json.dumps({
+        "attempts": n_att, "method": a.method, "n_objects": a.n, "seeds": a.seeds, "attempts_per_chain": a.attempts,
+        "delivered": sum(bool(r["truth"] and r["truth"]["success"]) for r in records),
+        "attempts_per_cpu_hour": round(n_att / (wall1 / 3600.0), 2),
+        "sim_s_per_attempt": round(sum(r["sim_s"] for r in records) / n_att, 1),
+        "wall_s_per_attempt": round(sum(r["wall_s"] for r in records) / n_att, 1),
+        "refill_wall_s": round(sum(r.get("reload", {}).get("wall_s", 0.0) for r in records), 2),
+        "wall_1_worker_s": round(wall1, 1),
+        "wall_2_workers_s": round(wall2, 1) if wall2 is not None else None,
+        "speedup_2_workers": round(wall1 / wall2, 2) if wall2 else None,
+        "phases": table,
+    }))
+
+
+if __name__ == "__main__":
+    main()
