@@ -34,7 +34,14 @@ def run_chain(method: str, n_objects: int, seed: int, attempts: int, out_dir: st
     """One Standard-task chain in this process; its records and wall time."""
     out = Path(out_dir) / f"{method}-n{n_objects}-seed{seed}.jsonl"
     tic = time.perf_counter()
-    recs = run_attempts(method, attempts, out, harness="medium", n_objects=n_objects, seed=seed, task="standard")
+
+    def progress(rec: dict, _res: object) -> None:
+        print(f"  (seed {seed} attempt {rec['attempt']} done after {time.perf_counter() - tic:.0f} s: "
+              f"{rec['outcome']})",
+              flush=True)
+
+    recs = run_attempts(method, attempts, out, harness="medium", n_objects=n_objects, seed=seed, task="standard",
+                        on_record=progress)
     return {"seed": seed, "wall_s": time.perf_counter() - tic, "records": recs}
 
 
@@ -58,14 +65,16 @@ def phase_table(records: list[dict]) -> dict[str, dict[str, float]]:
             a["sim_s"] += ph["sim_s"]
             a["wall_s"] += ph["wall_s"]
             a["step_wall_s"] += ph["step_wall_s"]
-            for k in ("awake_trees", "awake_bodies", "contacts"):
-                a[k] += ph[k] * ph["sim_s"]
+            for k in ("awake_trees", "held_awake_trees", "awake_bodies", "contacts"):
+                a[k] += ph.get(k, 0.0) * ph["sim_s"]
     out = {}
     for name, a in sorted(acc.items(), key=lambda kv: -kv[1]["wall_s"]):
         w = 1.0 / max(a["sim_s"], 1e-9)
         out[name] = {"calls": int(a["calls"]), "sim_s": round(a["sim_s"], 1), "wall_s": round(a["wall_s"], 1),
                      "step_wall_s": round(a["step_wall_s"], 1),
-                     "awake_trees": round(a["awake_trees"] * w, 1), "awake_bodies": round(a["awake_bodies"] * w),
+                     "awake_trees": round(a["awake_trees"] * w, 1),
+                     "held_awake_trees": round(a["held_awake_trees"] * w, 1),
+                     "awake_bodies": round(a["awake_bodies"] * w),
                      "contacts": round(a["contacts"] * w)}
     return out
 
@@ -86,14 +95,18 @@ def main() -> None:
     for c in chains:
         for r in c["records"]:
             refill = r.get("reload", {}).get("wall_s")
-            print(f"seed {c['seed']} attempt {r['attempt']}: {r['outcome']:<16} sim {r['sim_s']:6.1f} s, wall "
-                  f"{r['wall_s']:6.1f} s" + (f", refill {refill:.2f} s" if refill is not None else ""))
+            truth = r["truth"] or {}
+            mode = "delivered" if truth.get("success") else f"failed ({truth.get('failure_mode')})"
+            print(f"seed {c['seed']} attempt {r['attempt']}: {r['outcome']:<16} {mode:<12} sim {r['sim_s']:6.1f} s, "
+                  f"wall {r['wall_s']:6.1f} s" + (f", refill {refill:.2f} s" if refill is not None else ""))
     table = phase_table(records)
-    print(f"{'primitive':<18}{'calls':>6}{'sim s':>8}{'wall s':>8}{'step s':>8}{'trees':>7}{'bodies':>8}"
+    print("per primitive: simulated s, wall s (all; inside physics steps), mean per step: awake trees (of them held"
+          " awake by the robot's island), awake bodies, contacts")
+    print(f"{'primitive':<18}{'calls':>6}{'sim s':>8}{'wall s':>8}{'step s':>8}{'trees':>7}{'held':>6}{'bodies':>8}"
           f"{'contacts':>9}")
     for name, t in table.items():
         print(f"{name:<18}{t['calls']:>6}{t['sim_s']:>8}{t['wall_s']:>8}{t['step_wall_s']:>8}{t['awake_trees']:>7}"
-              f"{t['awake_bodies']:>8}{t['contacts']:>9}")
+              f"{t['held_awake_trees']:>6}{t['awake_bodies']:>8}{t['contacts']:>9}")
     n_att = len(records)
     wall2 = None
     if not a.no_2_workers:

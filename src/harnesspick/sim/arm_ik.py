@@ -82,12 +82,12 @@ class _ArmIK:
     ) -> tuple[np.ndarray, float, float]:
         """Iterate from the current configuration toward the target; returns arm q, position and angle errors.
 
-        Stops at the tolerances, after ``max_iter`` steps, or, with ``stall`` (the intermediate waypoints of a line,
-        never a move's final pose, which decides whether it is reachable), when a step no longer gets closer (by less
-        than ``_STALL_POS`` and ``_STALL_ROT``): where the self-collision limit holds the hand off the target (a Cartesian
-        line passing near the arm) the error stalls within ~5 steps, and the remaining steps of ``max_iter`` had moved
-        the joints by less than a micrometre at the TCP at about 1 ms each (measured: 60-step solves on half the
-        waypoints of a lift, 85 % of a move's IK time).
+        Stops at the tolerances, after ``max_iter`` steps, or, with ``stall`` (the intermediate waypoints of a
+        line, never a move's final pose, which decides whether it is reachable), when a step no longer gets closer
+        (by less than ``_STALL_POS`` and ``_STALL_ROT``): where the self-collision limit holds the hand off the
+        target (a Cartesian line passing near the arm) the error stalls within ~5 steps, and the remaining steps of
+        ``max_iter`` had moved the TCP by less than a micrometre each at about 1 ms each (measured: 60-step solves
+        on half the waypoints of a lift, 85 % of a move's IK time).
         """
         self.task.set_target(self.to_world(pos, rot))
         c = self.ctrl

@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 
 from harnesspick.devices.errors import HarnesspickError
+from harnesspick.sim.sleep_culling import SleepCulling
 
 log = logging.getLogger(__name__)
 mujoco_log = logging.getLogger("harnesspick.mujoco")
@@ -58,12 +59,15 @@ class _Hook:
 class StepStats:
     """Running totals of what the physics steps cost (since the simulation was made): steps, wall seconds inside
     :meth:`Simulation.step` (physics, hooks and checks), and per-step sums of the awake bodies, awake kinematic trees
-    (one per harness, one for the robot) and contacts, for the per-phase costs of an attempt (:meth:`since`)."""
+    (one per harness, one for the robot), of those the trees that may sleep but share an island with one that never
+    does (the actuated robot: a harness touching the hand, or touching one that does, cannot sleep), and contacts, for
+    the per-phase costs of an attempt (:meth:`since`)."""
 
     steps: int = 0
     wall_s: float = 0.0
     awake_bodies: int = 0
     awake_trees: int = 0
+    held_awake_trees: int = 0
     contacts: int = 0
 
     def snapshot(self) -> StepStats:
@@ -71,13 +75,18 @@ class StepStats:
 
     def since(self, earlier: StepStats, timestep: float) -> dict[str, float]:
         """The cost between ``earlier`` (a :meth:`snapshot`) and now: simulated and wall seconds, and the mean
-        awake bodies, awake trees and contacts per step."""
+        awake bodies, awake trees, awake trees held awake by the robot's island, and contacts per step."""
         n = self.steps - earlier.steps
         k = 1.0 / max(n, 1)
         return {"sim_s": round(n * timestep, 4), "wall_s": round(self.wall_s - earlier.wall_s, 4),
                 "awake_bodies": round((self.awake_bodies - earlier.awake_bodies) * k, 1),
                 "awake_trees": round((self.awake_trees - earlier.awake_trees) * k, 2),
+                "held_awake_trees": round((self.held_awake_trees - earlier.held_awake_trees) * k, 2),
                 "contacts": round((self.contacts - earlier.contacts) * k, 1)}
+
+
+_CULL_EVERY = 5
+"""Physics steps between two decisions of the broadphase culling of sleeping trees (:mod:`.sleep_culling`)."""
 
 
 class Simulation:
@@ -95,6 +104,12 @@ class Simulation:
         self.max_speed = max_speed
         self._hooks: list[_Hook] = []
         self.stats = StepStats()
+        self.culling = SleepCulling(model)
+        policy = model.tree_sleep_policy
+        never = (policy == int(mujoco.mjtSleepPolicy.mjSLEEP_NEVER)) | (
+            policy == int(mujoco.mjtSleepPolicy.mjSLEEP_AUTO_NEVER))
+        self._never_trees = np.flatnonzero(never)
+        self._may_sleep = ~never
         # MuJoCo resets the state silently on these; any new one means the run is invalid.
         self._bad_warnings = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
                                                mujoco.mjtWarning.mjWARN_BADQPOS)]
@@ -125,12 +140,21 @@ class Simulation:
         hooks = self._hooks
         st = self.stats
         tic = time.perf_counter()
-        bodies = trees = contacts = 0
-        for _ in range(n):
+        bodies = trees = held = contacts = 0
+        count_held = self._never_trees.size > 0 and self._may_sleep.any()
+        cull = self.culling
+        speeds = self._speeds
+        for k in range(n):
+            if cull.enabled and k % _CULL_EVERY == 0:
+                cull.update(d, _CULL_EVERY * m.opt.timestep, speeds)
             mujoco.mj_step(m, d)
             bodies += d.nbody_awake
             trees += d.ntree_awake
             contacts += d.ncon
+            if count_held and d.nisland:
+                isl = d.tree_island
+                anchors = isl[self._never_trees]
+                held += int(np.isin(isl[self._may_sleep], anchors[anchors >= 0]).sum())
             if hooks:
                 t = d.time + 1e-9
                 for h in hooks:
@@ -141,8 +165,12 @@ class Simulation:
         st.steps += n
         st.awake_bodies += bodies
         st.awake_trees += trees
+        st.held_awake_trees += held
         st.contacts += contacts
         st.wall_s += time.perf_counter() - tic
+
+    def _speeds(self, bodies: np.ndarray) -> np.ndarray:
+        return body_speeds(self.model, self.data, bodies)
 
     def step_for(self, seconds: float) -> None:
         """Advance by (at least) ``seconds`` of simulated time."""
@@ -204,6 +232,7 @@ class Simulation:
             raise ValueError(
                 f"state has {state.size} values, model needs {mujoco.mj_stateSize(self.model, spec)}"
             )
+        self.culling.restore()
         mujoco.mj_setState(self.model, self.data, state, spec)
         mujoco.mj_forward(self.model, self.data)
         for h in self._hooks:
