@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 from harnesspick.devices.interfaces import Pose
-from harnesspick.sim.cell import SimCell
-from harnesspick.sim.oracle import grasp_pose_on_link, safe_height
+from harnesspick.sim.cell import HOME_RIGHT, SimCell
+from harnesspick.sim.oracle import grasp_pose_on_link
 
 
 def _push_lift_and_leave(cell: SimCell) -> tuple[np.ndarray, int, int]:
-    """The hand pushes into the settled pile (waking it), rises, moves out over the goal bin and waits there; returns
+    """The hand pushes into the settled pile (waking it), rises, goes home and waits there; returns
     the final qpos, the most trees culled at once, and the steps of the wait."""
     arm = cell.robot.right
     top = int(np.argmax(cell.truth.coms()[:, 2]))
@@ -18,8 +18,10 @@ def _push_lift_and_leave(cell: SimCell) -> tuple[np.ndarray, int, int]:
     above = Pose(pose.position + np.array([0.0, 0.0, 0.15]), pose.quaternion)
     assert arm.move_tool(above, linear=False).completed
     arm.move_tool(Pose(pose.position - np.array([0.0, 0.0, 0.02]), pose.quaternion), speed_scale=0.3)  # into it
-    arm.move_tool(Pose(pose.position + np.array([0.0, 0.0, 0.25]), pose.quaternion), speed_scale=0.5)
-    arm.move_tool(Pose(np.array([0.10, -0.45, safe_height(cell) + 0.1]), pose.quaternion), linear=False)
+    assert cell.sim.data.ntree_awake > 2  # the robot and more than one harness: the push woke the pile
+    res = arm.move_tool(above, speed_scale=0.5)
+    assert res.completed, res.reason
+    assert arm.move_joints(HOME_RIGHT).completed
     most = 0
     for _ in range(40):
         cell.hold(0.1)
@@ -28,14 +30,13 @@ def _push_lift_and_leave(cell: SimCell) -> tuple[np.ndarray, int, int]:
 
 
 def test_culling_sleeping_trees_leaves_the_physics_bit_for_bit_the_same_and_does_cull():
-    cell = SimCell.create("medium", n=5, seed=0)  # a shipped bin: the same on every machine
-    assert cell.bin_stats["source"] == "shipped"
     runs = {}
-    for on in (True, False):
-        cell.reset()
-        cell.sim.culling.restore()
+    for on in (True, False):  # two fresh cells: sleep counters are not part of a saved state, so no reset between
+        cell = SimCell.create("medium", n=15, seed=0)  # a shipped bin: the same on every machine
+        assert cell.bin_stats["source"] == "shipped"
         cell.sim.culling.enabled = on
         runs[on] = _push_lift_and_leave(cell)
+        cell.close()
     q_on, culled_on, _ = runs[True]
     q_off, culled_off, _ = runs[False]
     assert np.array_equal(q_on, q_off)  # the same contacts, so the same numbers

@@ -148,6 +148,7 @@ class Simulation:
             if cull.enabled and k % _CULL_EVERY == 0:
                 cull.update(d, _CULL_EVERY * m.opt.timestep, speeds)
             mujoco.mj_step(m, d)
+            cull.after_step(d)
             bodies += d.nbody_awake
             trees += d.ntree_awake
             contacts += d.ncon
