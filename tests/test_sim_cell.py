@@ -69,7 +69,8 @@ def _hang_a_harness_still(cfg: CellConfig) -> SimCell:
     # tilted 55 deg there, so this is read through the gravity compensation (devices.gravity).
     m, d = cell.sim.model, cell.sim.data
     ids = cell.truth.body_ids[0]
-    for _ in range(120):  # wait until the hanging harness has stopped swinging ("when still"; the lift sets it going)
+    for _ in range(360):  # wait until the hanging harness has stopped swinging ("when still"; the lift sets it going:
+        # a pendulum with no air drag, whose sway decays over tens of seconds)
         cell.robot.hold(0.25)
         if body_speeds(m, d, ids).max() < 0.03:
             break
