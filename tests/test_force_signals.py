@@ -348,7 +348,7 @@ def test_force_guard_stops_on_the_first_sample_over_f_stop():
     and reports the first one over F_stop (not only the newest)."""
     s = _ScriptedSensor([0.0] * 20 + [0.8, 1.8, 2.9, 3.3, 1.8])
     s.advance(20)
-    guard = ForceGuard(s, 2.5, 25.0).begin()
+    guard = ForceGuard(s, 2.5, 25.0, stop_filter="raw").begin()
     s.advance(1)
     assert not guard()
     s.advance(3)  # two samples past F_stop arrive within one control period: the first one is reported
@@ -360,14 +360,14 @@ def test_force_guard_stops_on_the_first_sample_over_f_stop():
 def test_force_guard_examines_the_sample_current_at_the_start_once():
     s = _ScriptedSensor([0.0] * 20 + [3.5])
     s.advance(21)  # the newest sample is already over F_stop when the motion starts
-    guard = ForceGuard(s, 3.0, 25.0).begin()
+    guard = ForceGuard(s, 3.0, 25.0, stop_filter="raw").begin()
     assert guard() and guard.crossing.t == s.samples[20].t
 
 
 def test_force_guard_fail_safe_on_nan_f_max_and_sensor_errors():
     s = _ScriptedSensor([0.0] * 20 + [np.nan])
     s.advance(20)
-    guard = ForceGuard(s, 3.0, 25.0).begin()
+    guard = ForceGuard(s, 3.0, 25.0, stop_filter="raw").begin()
     s.advance(1)
     assert guard() and guard.safety and "non-finite" in guard.reason
 
@@ -383,6 +383,6 @@ def test_force_guard_fail_safe_on_nan_f_max_and_sensor_errors():
 
     b = Broken([0.0] * 21)
     b.advance(20)
-    guard = ForceGuard(b, 3.0, 25.0).begin()
+    guard = ForceGuard(b, 3.0, 25.0, stop_filter="raw").begin()
     b.advance(1)  # a new sample: the guard reads it, and the sensor fails
     assert guard() and guard.safety and "sensor unplugged" in guard.reason

@@ -57,9 +57,11 @@ def test_lift_stops_within_a_period_when_a_weight_is_hung_on_the_gripper(cache):
 
     sim.add_hook(0.002, hang)
     z0 = arm.tool_pose().position[2]
+    rule = ThresholdConfig().stop_filter  # the policy's stop rule
     log = lift_monitored(arm, ft, LIFT[2], f_stop=3.0, f_max=25.0, speed_scale=0.25, via_height=0.05, then=LIFT,
-                         tilt=TILT)
+                         tilt=TILT, stop_filter=rule)
     assert log.params["stopped"] and log.motions[-1].stopped_by_monitor, log.message
+    assert log.params["stop"]["rule"] == rule and log.params["stop"]["fz_filtered"] > 3.0
     first = next(s for s in log.forces if s.fz > 3.0)
     assert first.t - t_hang < 0.2  # the sensor sees the weight within a few samples
     z_stop = arm.tool_pose().position[2]

@@ -118,7 +118,7 @@ def test_lift_on_a_real_recording_stops_within_one_control_period_of_f_stop():
     arm, sensor = cell.arms["right"], cell.wrist_ft
     assert sensor.tare_window_s == 1.0
     sensor.tare()
-    mon = ForceGuard(sensor, 3.0, np.inf).begin()
+    mon = ForceGuard(sensor, 3.0, np.inf, stop_filter="raw").begin()
     q0 = arm.joint_positions()
     target = q0 + np.array([0.0, 0.3, -0.3, 0.0, 0.0, 0.0])
     res = arm.move_joints(target, monitor=mon, duration=5.0)
@@ -145,7 +145,7 @@ def test_lift_on_a_real_recording_stops_within_one_control_period_of_f_stop():
 def test_motion_past_the_end_of_the_recording_stops_on_stale_data():
     cell = ReplayCell(_synthetic_attempt(np.full(40, 0.1)), t0=1.0)  # 2 s of data
     cell.wrist_ft.tare()
-    mon = ForceGuard(cell.wrist_ft, 3.0, np.inf).begin()
+    mon = ForceGuard(cell.wrist_ft, 3.0, np.inf, stop_filter="raw").begin()
     res = cell.arms["right"].move_joints(cell.arms["right"].joint_positions() + 0.2, duration=3.0, monitor=mon)
     assert res.stopped_by_monitor
     assert "StaleDataError" in mon.reason

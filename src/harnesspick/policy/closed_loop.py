@@ -57,10 +57,12 @@ Observer = Callable[[str, PrimitiveLog], None]
 def lift_to_pose(arm: Arm, ft: ForceTorqueSensor, cfg: PolicyConfig, f_stop: float | None) -> PrimitiveLog:
     """Algorithm 1's lift, as the closed loop does it after a grasp: straight up to the safe height, then to the
     lift pose with the tool tilted by ``poses.lift_tilt``, at ``loop.lift_speed``, stopped when Fz > ``f_stop``
-    (None: never) and aborted when |F| > ``thresholds.f_max``. ``ft`` must be gravity-compensated (the hand tilts)."""
+    (None: never; filtered by ``thresholds.stop_filter``) and aborted when |F| > ``thresholds.f_max``. ``ft`` must be
+    gravity-compensated (the hand tilts)."""
     p = cfg.poses
     return lift_monitored(arm, ft, p.lift_height, f_stop, cfg.thresholds.f_max, cfg.loop.lift_speed,
-                          via_height=p.safe_height, then=(*p.lift_xy, p.lift_height), tilt=p.lift_tilt)
+                          via_height=p.safe_height, then=(*p.lift_xy, p.lift_height), tilt=p.lift_tilt,
+                          stop_filter=cfg.thresholds.stop_filter)
 
 
 @dataclass
@@ -295,7 +297,7 @@ class ClosedLoop:
         else:
             lg = a.record(monitored_move(d.main, d.ft, (*c.poses.lift_xy, c.poses.lift_height), f_stop,
                                          c.thresholds.f_max, c.loop.relift_speed, name="lift",
-                                         quaternion=self._lift_q(d)))
+                                         quaternion=self._lift_q(d), stop_filter=c.thresholds.stop_filter))
         lift_stopped = bool(lg.params.get("stopped"))
         if not lg.ok and not lift_stopped:
             raise _End("motion_failed", f"lift failed: {lg.message}")
@@ -334,7 +336,7 @@ class ClosedLoop:
         c, d, r = self.cfg, a.dev, a.res
         th, p, lc = c.thresholds, c.poses, c.loop
         tr = a.record(transport(d.main, d.ft, p.transport, self.tuner.f_stop, th.f_max, lc.transport_speed,
-                                d.chest, p.transport_chest_yaw, lc.chest_speed))
+                                d.chest, p.transport_chest_yaw, lc.chest_speed, stop_filter=th.stop_filter))
         r.n_transport += 1
         tr_stopped = bool(tr.params.get("stopped"))
         fz_t, fz_sd = measure_fz(d.main, d.ft, lc.settle, lc.fz_window)

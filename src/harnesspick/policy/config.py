@@ -8,10 +8,11 @@ Two presets:
 * ``paper`` (the defaults): the paper's parameters, Section IV-A: delta_theta = pi/18, delta_F = 0.1 N,
   theta0 = (pi/4, pi/3, pi/3), omega = pi/2 rad/s, n = 2, F_stop = 3 N, F_fail = 1 N, regrasp after more than
   two transports, tuning on.
-* ``original``: the values the authors' code ran with (original-code-facts.md sections 3 and 5): F_stop 2 N,
-  F_fail 0.7 N with the success test F_z^t <= F_fail + 0.1 N, swing (40, 70, 0) deg, 1 repeat, 0.5 s strokes
-  (omega ~ 70 deg / 0.5 s = 2.44 rad/s), spin 150 deg two-way in 0.5 s keyframes, both tuning updates commented
-  out (off), regrasp when N_transport >= 2, at most 3 transports.
+* ``original``: the values the authors' code ran with (original-code-facts.md sections 3, 4.2 and 5): F_stop 2 N on
+  the mean of a 9-sample median over the last 10 samples (the Apr-2023 loop's stop rule), F_fail 0.7 N with the
+  success test F_z^t <= F_fail + 0.1 N, swing (40, 70, 0) deg, 1 repeat, 0.5 s strokes (omega ~ 70 deg / 0.5 s =
+  2.44 rad/s), spin 150 deg two-way in 0.5 s keyframes, both tuning updates commented out (off), regrasp when
+  N_transport >= 2, at most 3 transports.
 
 All lengths in metres, angles in radians, forces in newtons, times in seconds; poses in the robot's WAIST frame.
 The default poses are for the simulated cell (``harnesspick.sim.layout``); a real cell overrides them in YAML.
@@ -32,6 +33,7 @@ from harnesspick.primitives.circle import CircleConfig
 from harnesspick.primitives.regrasp import RegraspConfig
 from harnesspick.primitives.spin import SpinConfig
 from harnesspick.primitives.swing import SwingConfig
+from harnesspick.signals.stop_filter import StopFilterName
 
 __all__ = ["CellPoses", "CircleConfig", "LoopConfig", "PolicyConfig", "RegraspConfig", "SpinConfig", "SwingConfig",
            "ThresholdConfig"]
@@ -43,6 +45,14 @@ class ThresholdConfig(ConfigModel):
     """Force thresholds (tared Fz, N) and their online tuning (Algorithm 2)."""
 
     f_stop: float = Field(3.0, gt=0, description="initial F_stop: entanglement felt, stop the arm")
+    stop_filter: StopFilterName = Field(
+        "raw",
+        description="what of the tared Fz stream is compared with F_stop, sample by sample (causal; windows in"
+        " sensor samples, 50 ms at 20 Hz): 'raw' the newest sample; 'median3' the median of the last 3;"
+        " 'median9_mean10' the original code's mean of a 9-sample median over the last 10 (fires from the 10th"
+        " sample of a motion). F_max always acts on the raw sample. Measured on the real recordings and in the"
+        " cell: docs/closed-loop.md, 'The stop rule'",
+    )
     f_fail: float = Field(1.0, gt=0, description="initial F_fail: about one harness's weight")
     success_margin: float = Field(0.0, ge=0, description="success if F_z^t < F_fail + margin (original: 0.1)")
     tune_f_stop: bool = True
@@ -184,7 +194,8 @@ _DEG = math.pi / 180
 ORIGINAL_PRESET: dict[str, Any] = {
     "swing": {"theta0": (40 * _DEG, 70 * _DEG, 0.0), "delta_theta": 0.0, "omega": 70 * _DEG / 0.5, "n": 1},
     "spin": {"theta5": 75 * _DEG, "omega": 150 * _DEG / 0.5 * 0.6, "n": 2},
-    "thresholds": {"f_stop": 2.0, "f_fail": 0.7, "success_margin": 0.1, "tune_f_stop": False, "tune_f_fail": False},
+    "thresholds": {"f_stop": 2.0, "stop_filter": "median9_mean10", "f_fail": 0.7, "success_margin": 0.1,
+                   "tune_f_stop": False, "tune_f_fail": False},
     "loop": {"regrasp_after_transports": 1, "max_transports": 3, "swing_after_failed_transport": True},
 }
 """The original code's values (original-code-facts.md sec. 3, 5); spin omega: 150 deg per 0.5 s keyframe is

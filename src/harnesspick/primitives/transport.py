@@ -1,9 +1,11 @@
 """Force-monitored moves of the main arm with a harness in hand: (re-)lift, transport to the goal bin, put into
 the goal bin, put back into the main bin, and the F_z^t reading before the drop.
 
-Every move keeps the tool's current orientation and runs under a :class:`~harnesspick.primitives.swing.ForceGuard`:
-Fz > F_stop stops the arm (logged as ``stopped``), |F| > F_max aborts (``ok`` False, "safety abort"; the caller
-opens the gripper).
+Every move keeps the tool's current orientation and runs under a :class:`~harnesspick.primitives.guards.ForceGuard`:
+Fz > F_stop, as the stop rule ``stop_filter`` filters it (the policy's ``ThresholdConfig.stop_filter``; required
+with an F_stop), stops the arm (logged as ``stopped``, with ``params["stop"]`` = what stopped it:
+:meth:`~harnesspick.primitives.guards.ForceGuard.stop_record`), |F| > F_max on the raw sample aborts (``ok`` False,
+"safety abort"; the caller opens the gripper).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from harnesspick.devices.interfaces import Arm, Chest, ForceTorqueSensor, Grippe
 from harnesspick.primitives.base import PrimitiveLog, hold_still, still_samples
 from harnesspick.primitives.guards import ForceGuard
 from harnesspick.primitives.orientation import level, roll_about_tool, tilt_forward
+from harnesspick.signals.stop_filter import StopFilterName
 
 
 def _unreachable(res: MotionResult) -> bool:
@@ -27,7 +30,7 @@ def _guarded_log(log: PrimitiveLog, guard: ForceGuard, res, name: str) -> Primit
     log.motions.append(res)
     log.forces = guard.samples()
     log.params.update({"stopped": guard.stopped, "peak_fz": float(guard.peak_fz),
-                       "peak_force": float(guard.peak_force)})
+                       "peak_force": float(guard.peak_force), "stop": guard.stop_record()})
     log.unreachable = _unreachable(res)
     if guard.safety:
         log.ok, log.message, log.safety = False, f"safety abort: {guard.reason}", True
@@ -43,21 +46,23 @@ def _guarded_log(log: PrimitiveLog, guard: ForceGuard, res, name: str) -> Primit
 def monitored_move(
     arm: Arm, ft: ForceTorqueSensor, position: Vector, f_stop: float | None, f_max: float,
     speed_scale: float = 0.4, name: str = "move", linear: bool = True, quaternion: np.ndarray | None = None,
-    free_yaw: bool = False,
+    free_yaw: bool = False, stop_filter: StopFilterName | None = None,
 ) -> PrimitiveLog:
     """Move the TCP to ``position`` (current orientation unless given) while watching the wrist force.
 
     A target the arm cannot reach (IK or self-collision) is retried as a joint move, then rolled by pi about the
     tool axis (the same parallel-jaw grasp), and with ``free_yaw`` also by +-pi/2 (where the yaw does not matter,
     as over the goal bin). ``ft`` should report the vertical load when ``quaternion`` tilts the hand
-    (:class:`harnesspick.devices.gravity.GravityCompensatedSensor`).
+    (:class:`harnesspick.devices.gravity.GravityCompensatedSensor`). ``stop_filter``: the stop rule for ``f_stop``
+    (:mod:`harnesspick.signals.stop_filter`), required when ``f_stop`` is given.
     """
-    guard = ForceGuard(ft, f_stop, f_max).begin()
+    guard = ForceGuard(ft, f_stop, f_max, stop_filter=stop_filter).begin()
     start = arm.tool_pose()
     q = start.quaternion if quaternion is None else quaternion
     target = Pose(np.asarray(position, float), np.asarray(q, float))
     log = PrimitiveLog(name, {"target": [float(x) for x in position], "f_stop": f_stop, "f_max": f_max,
-                              "speed_scale": speed_scale, "from": [float(x) for x in start.position]})
+                              "stop_filter": stop_filter, "speed_scale": speed_scale,
+                              "from": [float(x) for x in start.position]})
     res = arm.move_tool(target, speed_scale=speed_scale, monitor=guard, linear=linear)
     if _unreachable(res) and linear:
         res = arm.move_tool(target, speed_scale=speed_scale, monitor=guard, linear=False)  # joint-space fallback
@@ -74,7 +79,7 @@ def monitored_move(
 def lift_monitored(
     arm: Arm, ft: ForceTorqueSensor, height: float, f_stop: float | None, f_max: float, speed_scale: float,
     via_height: float | None = None, then: Sequence[float] | None = None, tilt: float = 0.0,
-    via_drop: Sequence[float] = (0.03, 0.06),
+    via_drop: Sequence[float] = (0.03, 0.06), stop_filter: StopFilterName | None = None,
 ) -> PrimitiveLog:
     """Algorithm 1's "Lift with force monitoring": straight up to z = ``height``, stopping when Fz > F_stop.
 
@@ -85,17 +90,20 @@ def lift_monitored(
     """
     p = np.asarray(arm.tool_pose().position, float)
     if via_height is None or then is None:
-        return monitored_move(arm, ft, (p[0], p[1], height), f_stop, f_max, speed_scale, name="lift")
+        return monitored_move(arm, ft, (p[0], p[1], height), f_stop, f_max, speed_scale, name="lift",
+                              stop_filter=stop_filter)
     # Tool down, the IK's hand-clearance limit can leave the via height just out of reach for some grasp yaws (seen:
     # 7.5 mm short at (0.28, -0.30)); then the lift rises as far as ``via_drop`` lower, still above the bin rim.
     for via in (max(via_height - d, p[2]) for d in (0.0, *via_drop)):
-        first = monitored_move(arm, ft, (p[0], p[1], via), f_stop, f_max, speed_scale, name="lift")
+        first = monitored_move(arm, ft, (p[0], p[1], via), f_stop, f_max, speed_scale, name="lift",
+                               stop_filter=stop_filter)
         if first.ok or first.params.get("stopped") or not first.unreachable:
             break
     if not first.ok or first.params.get("stopped"):
         return first
     q = tilt_forward(arm.tool_pose().quaternion, tilt) if tilt else None
-    second = monitored_move(arm, ft, then, f_stop, f_max, speed_scale, name="lift", quaternion=q)
+    second = monitored_move(arm, ft, then, f_stop, f_max, speed_scale, name="lift", quaternion=q,
+                            stop_filter=stop_filter)
     second.motions = first.motions + second.motions
     second.forces = first.forces + [s for s in second.forces if not first.forces or s.t > first.forces[-1].t]
     second.params["from"] = first.params["from"]
@@ -111,13 +119,13 @@ def measure_fz(arm: Arm, ft: ForceTorqueSensor, settle: float, window: float) ->
 
 def turn_chest(
     chest: Chest, ft: ForceTorqueSensor, yaw: float, f_stop: float | None, f_max: float, speed_scale: float,
-    name: str = "chest_turn",
+    name: str = "chest_turn", stop_filter: StopFilterName | None = None,
 ) -> PrimitiveLog:
     """Turn the chest to ``yaw`` (rad) while watching the wrist force, as :func:`monitored_move` does."""
-    guard = ForceGuard(ft, f_stop, f_max).begin()
+    guard = ForceGuard(ft, f_stop, f_max, stop_filter=stop_filter).begin()
     start = float(np.asarray(chest.joint_positions(), float)[0])
     log = PrimitiveLog(name, {"yaw": float(yaw), "from": start, "f_stop": f_stop, "f_max": f_max,
-                              "speed_scale": speed_scale})
+                              "stop_filter": stop_filter, "speed_scale": speed_scale})
     res = chest.move_joints([float(yaw)], speed_scale=speed_scale, monitor=guard)
     return _guarded_log(log, guard, res, name)
 
@@ -125,6 +133,7 @@ def turn_chest(
 def transport(
     arm: Arm, ft: ForceTorqueSensor, goal: Vector, f_stop: float | None, f_max: float,
     speed_scale: float, chest: Chest | None = None, chest_yaw: float = 0.0, chest_speed: float | None = None,
+    stop_filter: StopFilterName | None = None,
 ) -> PrimitiveLog:
     """Carry the held harness to the TCP position ``goal`` above the goal bin, stopping when Fz > F_stop. The tool
     ends pointing down (any lift tilt removed), so the harness is lowered straight into the bin.
@@ -135,15 +144,16 @@ def transport(
     bin's wall). Whatever follows, except the put, turns it back (:func:`turn_chest` to 0).
     """
     q = level(arm.tool_pose().quaternion)
-    log = monitored_move(arm, ft, goal, f_stop, f_max, speed_scale, name="transport", free_yaw=True, quaternion=q)
+    log = monitored_move(arm, ft, goal, f_stop, f_max, speed_scale, name="transport", free_yaw=True, quaternion=q,
+                         stop_filter=stop_filter)
     if chest is None or chest_yaw == 0.0 or not log.ok or log.params["stopped"]:
         return log
     if chest_speed is None:
         raise ValueError("a transport with a chest turn needs chest_speed (LoopConfig.chest_speed)")
-    turn = turn_chest(chest, ft, chest_yaw, f_stop, f_max, chest_speed)
+    turn = turn_chest(chest, ft, chest_yaw, f_stop, f_max, chest_speed, stop_filter=stop_filter)
     log.motions += turn.motions
     log.forces += turn.forces
-    log.params.update({"chest_yaw": float(chest_yaw), "stopped": turn.params["stopped"],
+    log.params.update({"chest_yaw": float(chest_yaw), "stopped": turn.params["stopped"], "stop": turn.params["stop"],
                        "peak_fz": max(log.params["peak_fz"], turn.params["peak_fz"]),
                        "peak_force": max(log.params["peak_force"], turn.params["peak_force"])})
     log.ok, log.message = turn.ok, turn.message
