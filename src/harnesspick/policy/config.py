@@ -48,7 +48,7 @@ class ThresholdConfig(ConfigModel):
     stop_filter: StopFilterName = Field(
         "raw",
         description="what of the tared Fz stream is compared with F_stop, sample by sample (causal; windows in"
-        " sensor samples, 50 ms at 20 Hz): 'raw' the newest sample; 'median3' the median of the last 3;"
+        " sensor samples, 50 ms at 20 Hz): 'raw' the newest sample; 'median3' / 'median5' the median of the last 3 / 5;"
         " 'median9_mean10' the original code's mean of a 9-sample median over the last 10 (fires from the 10th"
         " sample of a motion). F_max always acts on the raw sample. Measured on the real recordings and in the"
         " cell: docs/closed-loop.md, 'The stop rule'",

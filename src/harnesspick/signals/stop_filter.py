@@ -8,6 +8,8 @@ fed one sample at a time by :class:`StopFilter`; the same class runs online in
 - ``raw``: the newest sample itself (window 1). No delay; one noisy or dynamic sample over F_stop stops the arm.
 - ``median3``: the median of the last 3 samples. Ignores any single-sample spike; a step shows after 2 samples
   (one sample, 50 ms, later than ``raw``); a ramp reads about 1 sample late.
+- ``median5``: the median of the last 5 samples. Ignores spikes of up to 2 samples; a step shows after 3 samples, a
+  ramp about 2 samples (100 ms) late.
 - ``median9_mean10``: the original code's rule (Apr-2023 loop, ``original-code-facts.md`` sec. 4.2): the last 10
   samples, median-filtered with a 9-sample window padded with the end values, then averaged. The edge padding makes
   it about a 10-sample mean for steps and ramps (a step of height A reads A k / 10 after k samples, a ramp about
@@ -28,7 +30,7 @@ import numpy as np
 
 from harnesspick.signals.force import Crossing, InvalidForceError, median_filter
 
-StopFilterName = Literal["raw", "median3", "median9_mean10"]
+StopFilterName = Literal["raw", "median3", "median5", "median9_mean10"]
 """The stop rules :class:`StopFilter` implements (module docstring)."""
 STOP_FILTERS: tuple[str, ...] = get_args(StopFilterName)
 
@@ -45,6 +47,7 @@ class StopFilterSpec:
 _SPECS: dict[str, StopFilterSpec] = {
     "raw": StopFilterSpec(1, 1, "the newest sample"),
     "median3": StopFilterSpec(3, 3, "median of the last 3 samples"),
+    "median5": StopFilterSpec(5, 5, "median of the last 5 samples"),
     "median9_mean10": StopFilterSpec(10, 10, "mean of the edge-padded 9-sample median over the last 10 samples"),
 }
 
@@ -86,7 +89,7 @@ class StopFilter:
         if self.name == "raw":
             return v
         a = np.fromiter(self._buf, float, len(self._buf))
-        if self.name == "median3":
+        if self.name in ("median3", "median5"):
             return float(np.median(a))
         return float(median_filter(a, 9).mean())  # median9_mean10: the original's edge-padded median, averaged
 
