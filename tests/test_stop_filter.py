@@ -9,11 +9,12 @@ import pydantic
 import pytest
 
 from harnesspick.devices.dynpick import DynPickCalibration
-from harnesspick.devices.interfaces import DepthFrame, WrenchSample
+from harnesspick.devices.interfaces import DepthFrame, MotionResult, Pose, WrenchSample
 from harnesspick.devices.replay import RecordedAttempt, ReplayCell
 from harnesspick.perception.depth_import import nominal_topdown_calibration
 from harnesspick.policy.config import PolicyConfig, ThresholdConfig
 from harnesspick.primitives.guards import ForceGuard
+from harnesspick.primitives.transport import transport
 from harnesspick.signals.force import InvalidForceError
 from harnesspick.signals.recordings import load_recording, load_recordings, recording_files
 from harnesspick.signals.stop_filter import STOP_FILTERS, StopFilter, first_stop, stop_filter_series
@@ -211,3 +212,44 @@ def test_the_guard_on_a_real_recording_stops_where_the_offline_rule_does(rule):
     c = first_stop([s.t for s in seen], [s.fz for s in seen], 2.0, rule)
     assert c is not None and c.t == pytest.approx(guard.crossing.t) and c.value == pytest.approx(guard.crossing_value)
     assert guard.stop_record()["rule"] == rule
+
+
+# -- what the transport's record says about its chest turn ---------------------------------------------------
+
+
+class _Mover:
+    """A scripted arm / chest: each move delivers the sensor's next samples, one per control period, to the monitor."""
+
+    def __init__(self, sensor, periods):
+        self.sensor, self.periods = sensor, periods
+
+    def tool_pose(self):
+        return Pose(np.array([0.3, -0.2, 0.2]), np.array([0.0, 1.0, 0.0, 0.0]))
+
+    def joint_positions(self):
+        return np.zeros(1)
+
+    def _move(self, monitor):
+        for k in range(self.periods):
+            self.sensor.advance()
+            if monitor is not None and monitor():
+                return MotionResult(False, True, 0.05 * (k + 1), "stopped")
+        return MotionResult(True, False, 0.05 * self.periods)
+
+    def move_tool(self, target, speed_scale=1.0, monitor=None, linear=True):
+        return self._move(monitor)
+
+    def move_joints(self, q, speed_scale=1.0, monitor=None):
+        return self._move(monitor)
+
+
+@pytest.mark.parametrize(("chest_fz", "safety"), [([4.0] * 6, False), ([0.5, 40.0, 0.5, 0.5], True)])
+def test_the_transports_chest_turn_reports_its_stop_rule_and_its_safety_abort(chest_fz, safety):
+    s = _Scripted([0.5] * 8 + chest_fz + [0.5] * 4)
+    log = transport(_Mover(s, 6), s, (0.1, -0.6, 0.2), F_STOP, 25.0, 0.4, chest=_Mover(s, 6), chest_yaw=-0.8,
+                    chest_speed=0.3, stop_filter="median3")
+    assert log.safety is safety and log.ok is not safety
+    if safety:  # the loop opens the gripper on a safety abort: the chest turn's must reach it
+        assert "F_max" in log.message and log.params["stop"] is None
+    else:
+        assert log.params["stopped"] and log.params["stop"]["rule"] == "median3"

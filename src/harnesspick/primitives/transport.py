@@ -156,7 +156,7 @@ def transport(
     log.params.update({"chest_yaw": float(chest_yaw), "stopped": turn.params["stopped"], "stop": turn.params["stop"],
                        "peak_fz": max(log.params["peak_fz"], turn.params["peak_fz"]),
                        "peak_force": max(log.params["peak_force"], turn.params["peak_force"])})
-    log.ok, log.message = turn.ok, turn.message
+    log.ok, log.message, log.safety, log.unreachable = turn.ok, turn.message, turn.safety, turn.unreachable
     return log
 
 
