@@ -27,9 +27,14 @@
       rules with a warm-up) at F_stop = 3 N and at the lowest F_stop the tuning reaches (``f_stop_min``, 1.5 N).
       Before a rule fires the lift is the same whether it is armed or not, so a firing here is a false stop.
 
+(c) Optionally (``--closed-loop SEEDS``), the closed loop itself: one Ours-G attempt (Emptying) per rule on each bin
+    of ``--closed-loop-n`` harnesses (1: the lone harness of ``tests/test_primitives_sim.py``): its outcome, the
+    primitives F_stop stopped and any F_max safety abort.
+
 Prints tables and ends with one JSON line of the figures.
 
     python bench/bench_stop_rule.py [--seeds 0 1 2 3] [--stiffness 30 300] [--noise-seeds 24] [--no-cell]
+                                    [--closed-loop 0 1 2 3 [--closed-loop-n 1]]
 """
 
 from __future__ import annotations
@@ -284,6 +289,24 @@ def pulls_nothing(seed: int, copies: int, thresholds: tuple[float, ...], cache: 
     return out
 
 
+def closed_loop(seed: int, rule: StopFilterName, n_objects: int, cache: str | None) -> dict:
+    """One Ours-G attempt (Emptying) on the bin of ``n_objects`` harnesses of ``seed`` with ``rule``: the outcome and
+    which primitives F_stop stopped or F_max aborted."""
+    import tempfile
+
+    from harnesspick.experiments.runner import run_attempts
+    from harnesspick.policy.config import PolicyConfig
+
+    cfg = PolicyConfig()
+    cfg = cfg.model_copy(update={"thresholds": cfg.thresholds.model_copy(update={"stop_filter": rule})})
+    with tempfile.TemporaryDirectory() as d:
+        rec = run_attempts("Ours-G", 1, Path(d) / "a.jsonl", n_objects=n_objects, seed=seed, task="emptying", cfg=cfg,
+                           cache_dir=cache)[0]
+    return {"seed": seed, "n": n_objects, "rule": rule, "outcome": rec["outcome"], "n_goal": rec["truth"]["n_goal"],
+            "stops": [p["name"] for p in rec["primitives"] if p["message"].startswith("stopped")],
+            "safety": [f"{p['name']}: {p['message']}" for p in rec["primitives"] if "safety abort" in p["message"]]}
+
+
 def _ci95(k: int, n: int) -> tuple[float, float]:
     """Wilson 95 % interval of a rate k / n."""
     if n == 0:
@@ -304,6 +327,9 @@ def main() -> None:
     ap.add_argument("--noise-seeds", type=int, default=24,
                     help="noisy sensor copies per bin on the lifts that pull nothing")
     ap.add_argument("--no-cell", action="store_true", help="only the real recordings")
+    ap.add_argument("--closed-loop", type=int, nargs="*", default=[], metavar="SEED",
+                    help="also run one Ours-G attempt per rule on these bins (about a minute each)")
+    ap.add_argument("--closed-loop-n", type=int, default=1, help="harnesses in the --closed-loop bins")
     ap.add_argument("--cache", default=os.environ.get("HARNESSPICK_CACHE"))
     a = ap.parse_args()
     from harnesspick.policy.config import ThresholdConfig
@@ -371,6 +397,20 @@ def main() -> None:
             out["pulls_nothing"][key] = {"false_stops": k_f, "rate": round(k_f / len(empties), 3),
                                          "ci95": _ci95(k_f, len(empties))}
             print(f"  {key:22s} false stops {k_f:3d} / {len(empties)}  95 % {_ci95(k_f, len(empties))}")
+    if a.closed_loop:
+        print(f"\n(c) cell, the closed loop (Ours-G, Emptying) on {a.closed_loop_n} harness(es), bins {a.closed_loop}")
+        cl = []
+        for seed in a.closed_loop:
+            for rule in RULES:
+                r = closed_loop(seed, rule, a.closed_loop_n, a.cache)
+                cl.append(r)
+                print(f"  bin {seed} {rule:15s} {r['outcome']:14s} goal {r['n_goal']}  stopped: {r['stops']}  "
+                      f"{'; '.join(r['safety'])[:110]}", flush=True)
+        out["closed_loop"] = {rule: {"attempts": sum(r["rule"] == rule for r in cl),
+                                     "safety_aborts": sum(r["rule"] == rule and r["outcome"] == "safety_abort"
+                                                          for r in cl),
+                                     "delivered_one": sum(r["rule"] == rule and r["outcome"] == "delivered"
+                                                          and r["n_goal"] == 1 for r in cl)} for rule in RULES}
     out["wall_s"] = round(time.perf_counter() - w0, 1)
     print(json.dumps(out))
 

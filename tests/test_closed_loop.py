@@ -21,6 +21,7 @@ from harnesspick.policy.methods import (
 )
 from harnesspick.policy.tuning import OnlineTuner, single_weight_estimate
 from harnesspick.primitives.swing import swing
+from harnesspick.signals.stop_filter import first_stop
 
 DT = 0.05  # one control period = one sensor sample (20 Hz)
 CFG = PolicyConfig()
@@ -210,8 +211,11 @@ def test_lift_stops_within_one_period_of_crossing_f_stop_then_swings():
     lift = res.primitives[1]
     assert lift.name == "lift" and lift.params["stopped"]
     fz = [s.fz for s in lift.forces]
-    first = next(i for i, f in enumerate(fz) if f > 3.0)
-    assert len(fz) - 1 - first <= 1, "the arm must stop within one control period of Fz > F_stop"
+    rule = loop.cfg.thresholds.stop_filter  # the stop rule: Fz filtered causally (signals.stop_filter)
+    first = first_stop([s.t for s in lift.forces], fz, 3.0, rule)
+    assert first is not None and len(fz) - 1 - first.index <= 1, \
+        "the arm must stop within one control period of the stop rule's Fz > F_stop"
+    assert lift.params["stop"]["rule"] == rule and lift.params["stop"]["fz_filtered"] > 3.0
     assert lift.motions[-1].stopped_by_monitor
     assert names(res)[2] == "swing" and res.n_swing == 1
     assert res.outcome == "delivered"

@@ -18,6 +18,7 @@ from harnesspick.primitives.pick import grasp
 from harnesspick.primitives.regrasp import regrasp, tool_frame
 from harnesspick.primitives.swing import WRIST, swing
 from harnesspick.primitives.transport import lift_monitored, monitored_move
+from harnesspick.signals.stop_filter import first_stop
 from harnesspick.sim.bin_filling import shipped_seeds
 from harnesspick.sim.cell import SimCell
 from harnesspick.sim.harness import get_harness_spec
@@ -66,8 +67,11 @@ def test_lift_stops_within_a_period_when_a_weight_is_hung_on_the_gripper(cache):
     assert first.t - t_hang < 0.2  # the sensor sees the weight within a few samples
     z_stop = arm.tool_pose().position[2]
     assert z0 < z_stop < LIFT[2] - 0.05, "the arm must stop well short of the lift height"
-    # stop latency: the monitor trips on the first sample above F_stop, the arm is held one period later
-    assert log.forces[-1].t - first.t <= 0.05 + 1e-6
+    # stop latency: the monitor trips on the first sample where the rule's Fz exceeds F_stop (its own delay, the same
+    # StopFilter run on the logged samples), the arm is held one period later
+    ts, fz = [s.t for s in log.forces], [s.fz for s in log.forces]
+    assert log.params["stop"]["t"] == pytest.approx(first_stop(ts, fz, 3.0, rule).t)
+    assert log.forces[-1].t - log.params["stop"]["t"] <= 0.05 + 1e-6
     cell.close()
 
 
