@@ -50,8 +50,9 @@ class ThresholdConfig(ConfigModel):
         description="what of the tared Fz stream is compared with F_stop, sample by sample (causal; windows in"
         " sensor samples, 50 ms at 20 Hz): 'raw' the newest sample; 'median3' / 'median5' the median of the last 3 / 5;"
         " 'median9_mean10' the original code's mean of a 9-sample median over the last 10 (fires from the 10th"
-        " sample of a motion). F_max always acts on the raw sample. Default raw, for the simulated cell; a real"
-        " cell's sensor calls for median5. Both from the measurements in docs/closed-loop.md, 'The stop rule'",
+        " sample of a motion). F_max always acts on the raw sample. Default raw: in the simulated cell a median"
+        " rule lets the transports' fast collisions reach F_max; median5 for a real sensor whose transports do not"
+        " collide (its transients stop raw lifts). Measured: docs/closed-loop.md, 'The stop rule'",
     )
     f_fail: float = Field(1.0, gt=0, description="initial F_fail: about one harness's weight")
     success_margin: float = Field(0.0, ge=0, description="success if F_z^t < F_fail + margin (original: 0.1)")
