@@ -10,8 +10,8 @@ once; the filling's drop walls keep the cloud in the bin while it falls; the wal
 
 Designs (``InterlockConfig.design``):
 
-* ``rings``: closed rings (0.95-1.15 turns of the trunk, a slight helix so the ends pass each other), as the real
-  bins show them (``shared/data/real/depth/harness_bin_*.png``). Each new ring is, with probability
+* ``rings``: closed rings 0.20-0.25 m wide (about one turn of the medium trunk, 1.5-1.9 of the long one; a slight
+  helix so the ends pass each other), as the real bins show them (``shared/data/real/depth/harness_bin_*.png``). Each new ring is, with probability
   ``threaded_fraction``, placed so that its trunk passes through the loop of an already placed ring: it pierces that
   ring's disk at a random point, at a random tilt of up to ``tilt_max`` from the disk's normal, and is accepted
   when the Gauss linking number of the two chord-closed trunks is +-1. The others are placed at random orientations.
@@ -54,8 +54,8 @@ class InterlockConfig(BaseModel):
     design: Literal["rings", "coils"] = "rings"
     threaded_fraction: float = Field(0.8, ge=0.0, le=1.0, description="rings: fraction placed through another ring")
     volume_per_harness: float = Field(3.0, gt=0.1, lt=50.0, description="litres of the box per harness")
-    turns: tuple[float, float] = Field((0.95, 1.15), description="rings: turns of the trunk's coil (range); a ring"
-                                       " of 0.74 m in 1-1.15 turns is 0.20-0.25 m wide and fits the 0.30 m bin")
+    ring_diameter: tuple[float, float] = Field((0.20, 0.25), description="rings: diameter range (m); fits the 0.30 m"
+                                               " bin; the medium trunk makes 0.95-1.2 turns, the long one 1.5-1.9")
     pitch: float = Field(0.045, ge=0.0, description="rings: rise per turn along the ring's axis (m)")
     thread_depth: float = Field(0.15, gt=0.0, description="rings: a ring is threaded through rings reaching this"
                                 " close to the pile's top (m)")
@@ -66,9 +66,11 @@ class InterlockConfig(BaseModel):
     settle_speed: float = Field(0.01, gt=0.0)
     settle_window: float = Field(0.25, gt=0.0)
     fall_time: float = Field(1.5, gt=0.0, description="s of falling with the drop walls up")
-    settle_timeout: float = Field(8.0, gt=0.0, description="s of settling after the drop walls go")
+    settle_timeout: float = Field(8.0, gt=0.0, description="s of settling without the medium before the bin is"
+                                  " redrawn")
     settle_viscosity: float = Field(0.3, ge=0.0, description="Pa s of the medium the pile settles in (MuJoCo's"
-                                    " opt.viscosity; removed for the final rest check)")
+                                    " opt.viscosity) for at most damp_time s; then the pile settles without it")
+    damp_time: float = Field(2.0, ge=0.0, description="s of settling in the viscous medium after the walls go")
     shake_amplitude: float = Field(0.03, ge=0.0, description="m, as the pour's shake")
     shake_frequency: float = Field(3.0, ge=0.0, description="Hz")
     shake_duration: float = Field(0.0, ge=0.0, description="s of shaking with the drop walls up (0: none)")
@@ -121,7 +123,8 @@ def pose_trunk(model: mujoco.MjModel, data: mujoco.MjData, i: int, points: np.nd
     from points[k] toward points[k+1] (exactly, for segments of the link length). ``roll`` turns the first link
     about its axis (the clips' and branches' side) from the first link's y axis ``normal`` (default: horizontal): the
     rest coil bends about the links' y axes, so a ring posed with ``normal`` its plane's normal (for a ring traversed
-    counterclockwise about it) is bent only by the difference from its rest shape. Only for harnesses rooted at connector A (``tree_root: end``)."""
+    counterclockwise about it) is bent only by the difference from its rest shape. Only for harnesses rooted at
+    connector A (``tree_root: end``)."""
     t = _unit(np.diff(points, axis=0))
     names = []
     k = 0
@@ -310,7 +313,7 @@ def _place_all(model: mujoco.MjModel, data: mujoco.MjData, sim: Simulation, harn
         if cfg.design == "rings":
             top = max([floor_z] + [float(t[:, 2].max()) for t in trunks])
             hi = full.hi.copy()
-            hi[2] = max(top, floor_z + 0.05) + harness.length / (np.pi * cfg.turns[0]) + 0.03
+            hi[2] = max(top, floor_z + 0.05) + cfg.ring_diameter[1] + 0.03
             box = _Box(full.lo, hi)
             targets = [k for k, t in enumerate(trunks) if t[:, 2].max() > top - cfg.thread_depth]
         else:
@@ -361,6 +364,7 @@ def _place_all(model: mujoco.MjModel, data: mujoco.MjData, sim: Simulation, harn
             mine = np.isin(model.geom_bodyid[g], ids).any(axis=1)
             if mine.any():  # the new harness's contacts (the fallen pile's resting contacts are not placements)
                 dmin = min(dmin, float(data.contact.dist[: data.ncon][mine].min()))
+            assert pts is not None  # a placed curve
             placed_ids.append(i)
             trunks.append(pts)
             others = np.concatenate([others, _segs(pts)])
@@ -376,8 +380,7 @@ def _place_all(model: mujoco.MjModel, data: mujoco.MjData, sim: Simulation, harn
 
 def _ring(harness: HarnessSpec, links: int, seg: float, box: _Box, rng: np.random.Generator, cfg: InterlockConfig,
           through: np.ndarray | None) -> np.ndarray | None:
-    c = rng.uniform(*cfg.turns)
-    radius = harness.length / (2 * np.pi * c)
+    radius = rng.uniform(*cfg.ring_diameter) / 2
     arc = links * 2 * math.asin(min(1.0, seg / (2 * radius)))
     if through is None:
         nrm = _random_unit(rng)
@@ -406,37 +409,48 @@ def _ring(harness: HarnessSpec, links: int, seg: float, box: _Box, rng: np.rando
                       cfg.pitch)
 
 
+def _dist_to_segs(points: np.ndarray, segs: np.ndarray) -> np.ndarray:
+    """Least distance of each point (k, 3) to the segments (m, 2, 3): (k,)."""
+    if len(segs) == 0:
+        return np.full(len(points), np.inf)
+    a, b = segs[None, :, 0], segs[None, :, 1]
+    ab = b - a
+    t = np.clip(((points[:, None] - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-15), 0.0, 1.0)
+    return np.linalg.norm(points[:, None] - (a + t[..., None] * ab), axis=-1).min(axis=1)
+
+
 def _coil(harness: HarnessSpec, links: int, seg: float, box: _Box, rng: np.random.Generator, cfg: InterlockConfig,
-          trunks: list[np.ndarray]) -> np.ndarray | None:
-    """A self-avoiding persistent random walk in the box, clear of ``trunks``."""
+          trunks: list[np.ndarray], candidates: int = 24) -> np.ndarray | None:
+    """A self-avoiding persistent random walk in the box, clear of ``trunks``: each step bends by the preset's coil
+    curvature plus its random part about a slowly turning axis; of ``candidates`` such steps the first clear one is
+    taken."""
     others = np.concatenate([_segs(t) for t in trunks]) if trunks else np.zeros((0, 2, 3))
     kappa0 = 2.0 / harness.coil_diameter if harness.coil_diameter > 0 else 0.0
     kappa_rms = max(harness.rest_curvature, 4.0)
     p = [box.sample(rng)]
     t = _random_unit(rng)
     bend_axis = _perp(t, rng)
+    u = np.linspace(0.25, 1.0, 4)
     for _ in range(links):
-        ok = False
-        for _try in range(24):
-            k = kappa0 + kappa_rms * rng.standard_normal()
-            ax = _unit(bend_axis + 0.6 * rng.standard_normal(3))
-            ax = _unit(ax - (ax @ t) * t)
-            ang = k * seg
-            t_new = _unit(math.cos(ang) * t + math.sin(ang) * np.cross(ax, t))
-            q = p[-1] + seg * t_new
-            if not box.inside(q):
-                continue
-            mids = _dense(np.array([p[-1], q]), 4)[1:]
-            if _min_dist(mids, others) < cfg.clearance:
-                continue
-            if len(p) > 2 and _min_dist(mids, _segs(np.array(p[:-1]))) < cfg.clearance:
-                continue
-            p.append(q)
-            t, bend_axis = t_new, ax
-            ok = True
-            break
-        if not ok:
+        k = kappa0 + kappa_rms * rng.standard_normal(candidates)
+        ax = _unit(bend_axis + 0.6 * rng.standard_normal((candidates, 3)))
+        ax = _unit(ax - (ax @ t)[:, None] * t)
+        ang = (k * seg)[:, None]
+        t_new = _unit(np.cos(ang) * t + np.sin(ang) * np.cross(ax, t))
+        q = p[-1] + seg * t_new
+        ok = ((q >= box.lo) & (q <= box.hi)).all(axis=1)
+        mids = p[-1] + u[None, :, None] * (q - p[-1])[:, None]  # (c, 4, 3)
+        flat = mids.reshape(-1, 3)
+        d = _dist_to_segs(flat, others).reshape(candidates, -1).min(axis=1)
+        ok &= d >= cfg.clearance
+        if len(p) > 2:
+            ok &= _dist_to_segs(flat, _segs(np.array(p[:-1]))).reshape(candidates, -1).min(axis=1) >= cfg.clearance
+        good = np.flatnonzero(ok)
+        if good.size == 0:
             return None
+        c = int(good[0])
+        p.append(q[c])
+        t, bend_axis = t_new[c], ax[c]
     return np.array(p)
 
 
@@ -450,7 +464,7 @@ def _box(layout: CellLayout, n: int, harness: HarnessSpec, cfg: InterlockConfig)
     m = cfg.wall_margin
     height = n * cfg.volume_per_harness * 1e-3 / (sx * sy)
     if cfg.design == "rings":
-        height = max(height, harness.length / (np.pi * cfg.turns[0]) + 0.03)  # a ring stands in it
+        height = max(height, cfg.ring_diameter[1] + 0.03)  # a ring stands in it
     lo = np.array([c[0] - sx / 2 + m, c[1] - sy / 2 + m, c[2] + m])
     hi = np.array([c[0] + sx / 2 - m, c[1] + sy / 2 - m, c[2] + m + height])
     return _Box(lo, hi)
@@ -501,11 +515,10 @@ def _build_once(layout: CellLayout, harness: HarnessSpec, n: int, seed: int, res
     model.opt.viscosity = cfg.settle_viscosity
     _, t_walls, _ = settle(5 * cfg.settle_speed, 3.0)  # with the drop walls, nearly at rest
     set_drop_walls(model, "main_bin", False)
-    settled, t_settle, vmax = settle(cfg.settle_speed, cfg.settle_timeout)
+    _, t_damp, _ = settle(cfg.settle_speed, cfg.damp_time)
     model.opt.viscosity = 0.0
-    if settled:
-        settled, t_free, vmax = settle(cfg.settle_speed, 2.0)
-        t_settle += t_free
+    settled, t_settle, vmax = settle(cfg.settle_speed, cfg.settle_timeout)
+    t_settle += t_damp
     if not settled:
         speeds = body_speeds(model, data)
         name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(speeds.argmax()) + 1)
@@ -548,7 +561,8 @@ def interlocked_bin(harness: HarnessSpec, n: int, seed: int, layout: CellLayout 
         from harnesspick.sim.bin_filling import SettledBin
 
         meta, qpos = read_bin_file(path)
-        return SettledBin(harness, meta["n"], meta["seed"], meta["rest_seed"], qpos, dict(meta["stats"], source="cache"))
+        return SettledBin(harness, meta["n"], meta["seed"], meta["rest_seed"], qpos,
+                          dict(meta["stats"], source="cache"))
     reasons = []
     for attempt in range(cfg.max_retries + 1):
         sub = int(np.random.SeedSequence([seed, attempt, 21]).generate_state(1)[0])
