@@ -54,6 +54,7 @@ def test_bin_command_reports_the_bin(tmp_path, monkeypatch):
     res = runner.invoke(app, ["bin", "--n", "3", "--seed", "0", "--depth-png", str(tmp_path / "d.png")])
     assert res.exit_code == 0, res.output
     assert '"harness_mass_kg"' in res.output and (tmp_path / "d.png").exists()
+    assert '"linked_neighbours_mean"' in res.output and '"hooks"' in res.output  # the entanglement measures
 
 
 def test_pick_refuses_an_unknown_task_or_reload_naming_it(tmp_path):

@@ -162,8 +162,11 @@ def test_an_interlocked_ring_bin_starts_clear_settles_in_the_bin_and_stays_linke
     sb = interlocked_bin(h, 4, 0, cfg=cfg, cache_dir=tmp_path)
     assert sb.stats["threaded"] >= 2
     assert sb.stats["initial_min_contact_dist_m"] >= 0.0  # no placement penetrated anything
-    again = interlocked_bin(h, 4, 0, cfg=cfg, cache_dir=tmp_path)
+    from harnesspick.sim.bin_filling import FillConfig, fill_bin
+
+    again = fill_bin(h, 4, 0, cfg=FillConfig(interlock=cfg), cache_dir=tmp_path)  # the cell's option, same bin
     assert again.stats["source"] == "cache"
+    assert all(np.array_equal(again.qpos[k], sb.qpos[k]) for k in sb.qpos)
     from harnesspick.sim.cell import SimCell
 
     cell = SimCell(sb)

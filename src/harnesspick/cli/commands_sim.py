@@ -114,6 +114,7 @@ def bin_command(
 
     from harnesspick.cli.commands_pick import check_harness, load_configs
     from harnesspick.sim.cell import SimCell
+    from harnesspick.sim.entanglement import measure_sim
 
     check_harness(harness)
     _, cell_cfg = load_configs(None, "paper", cell_file, None)
@@ -128,6 +129,8 @@ def bin_command(
         "mean_neighbours": float(g.degree().mean()),
         "pairs_touching": int((np.triu(g.contacts, 1) > 0).sum()),
         "pairs_crossing": int((np.triu(g.crossings, 1) > 0).sum()),
+        # issue 21: linking of the chord-closed trunks, over/under crossings and the weight on them, hooks
+        "entanglement": measure_sim(cell.sim.model, cell.sim.data, cell.n).summary(),
     })
     console.print_json(json.dumps(stats, default=float))
     if depth_png is not None:

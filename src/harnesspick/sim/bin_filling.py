@@ -46,6 +46,7 @@ from harnesspick.sim.bin_store import cache_dir as bin_cache_dir
 from harnesspick.sim.collision_bits import ENV_CONAFFINITY, ENV_CONTYPE
 from harnesspick.sim.engine import Simulation, SimulationDiverged, body_speeds
 from harnesspick.sim.harness import HarnessSpec, add_harness, harness_body_ids
+from harnesspick.sim.interlocked_fill import InterlockConfig
 from harnesspick.sim.layout import CellLayout, add_bin, physics_options, set_drop_walls
 
 log = logging.getLogger(__name__)
@@ -86,6 +87,9 @@ class FillConfig(BaseModel):
     settle_timeout: float = Field(6.0, gt=0.0, description="s of settling before the scene is rejected")
     max_retries: int = Field(4, ge=0)
     timestep: float = Field(0.002, gt=0.0, le=0.01)
+    interlock: InterlockConfig | None = Field(
+        None, description="build an interlocked bin instead of pouring (sim/interlocked_fill.py, issue 21: candidates,"
+        " not calibrated); None: the poured bins of this procedure")
 
 
 @dataclass
@@ -410,8 +414,12 @@ class BinFillError(HarnesspickError, RuntimeError):
 
 def bin_scene_key(harness: HarnessSpec, n: int, seed: int, layout: CellLayout, cfg: FillConfig) -> str:
     """The key under which the bin of (harness, n, seed, bin geometry, filling settings) is shipped and cached."""
+    if cfg.interlock is not None:
+        from harnesspick.sim.interlocked_fill import interlock_scene_key
+
+        return interlock_scene_key(harness, n, seed, layout, cfg.interlock)
     return scene_key(RECIPE, harness.digest(), n, seed, layout.main_bin.model_dump(mode="json"),
-                     cfg.model_dump(mode="json", exclude={"reload_stir_duration", "reload_mode"}))
+                     cfg.model_dump(mode="json", exclude={"reload_stir_duration", "reload_mode", "interlock"}))
 
 
 def fill_bin(
@@ -435,6 +443,10 @@ def fill_bin(
         raise ValueError(f"n must be >= 1, got {n}")
     layout = layout or CellLayout()
     cfg = cfg or FillConfig()
+    if cfg.interlock is not None:  # an interlocked bin: built (or cached), never shipped yet
+        from harnesspick.sim.interlocked_fill import interlocked_bin
+
+        return interlocked_bin(harness, n, seed, layout, cfg.interlock, cache_dir, rebuild=pour)
     key = bin_scene_key(harness, n, seed, layout, cfg)
     cache = bin_cache_dir(cache_dir) / bin_file_name(harness.name, n, seed, key)
     if not pour:

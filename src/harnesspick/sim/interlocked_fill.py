@@ -11,10 +11,12 @@ once; the filling's drop walls keep the cloud in the bin while it falls; the wal
 Designs (``InterlockConfig.design``):
 
 * ``rings``: closed rings 0.20-0.25 m wide (about one turn of the medium trunk, 1.5-1.9 of the long one; a slight
-  helix so the ends pass each other), as the real bins show them (``shared/data/real/depth/harness_bin_*.png``). Each new ring is, with probability
-  ``threaded_fraction``, placed so that its trunk passes through the loop of an already placed ring: it pierces that
-  ring's disk at a random point, at a random tilt of up to ``tilt_max`` from the disk's normal, and is accepted
-  when the Gauss linking number of the two chord-closed trunks is +-1. The others are placed at random orientations.
+  helix so the ends pass each other), as the real bins show them (``shared/data/real/depth/harness_bin_*.png``).
+  The rings are placed in rounds of ``batch`` over the pile's top; each round falls for ``batch_fall`` s before the
+  next. Each new ring is, with probability ``threaded_fraction``, placed so that its trunk passes through the loop
+  of a ring near the pile's top: it pierces that ring's disk at a random point, at a random tilt of up to
+  ``tilt_max`` from the disk's normal, and is accepted when the Gauss linking number of the two chord-closed trunks
+  is +-1. The others are placed at random orientations.
 * ``coils``: confined random curves grown together: each trunk is a self-avoiding persistent random walk inside the
   box (curvature about that of the preset's coil plus its random part, a slowly turning bend plane), kept clear of
   the trunks grown before it and of itself. Loops of different harnesses end up passing through each other as often
@@ -30,6 +32,7 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
 import mujoco
@@ -545,19 +548,27 @@ def recipe(cfg: InterlockConfig) -> str:
     return f"interlocked-{cfg.design}-v{INTERLOCK_VERSION}"
 
 
+def interlock_scene_key(harness: HarnessSpec, n: int, seed: int, layout: CellLayout, cfg: InterlockConfig) -> str:
+    """The cache key of an interlocked bin: its recipe (design and version), harness, count, seed, bin, settings."""
+    from harnesspick.sim.bin_store import scene_key
+
+    return scene_key(recipe(cfg), harness.digest(), n, seed, layout.main_bin.model_dump(mode="json"),
+                     cfg.model_dump(mode="json"))
+
+
 def interlocked_bin(harness: HarnessSpec, n: int, seed: int, layout: CellLayout | None = None,
-                    cfg: InterlockConfig | None = None, cache_dir: str | None = None) -> SettledBin:
-    """A settled interlocked bin (cached like poured bins, under its own recipe's key)."""
+                    cfg: InterlockConfig | None = None, cache_dir: str | Path | None = None,
+                    rebuild: bool = False) -> SettledBin:
+    """A settled interlocked bin (cached like poured bins, under its own recipe's key; ``rebuild`` builds anew)."""
     from harnesspick.sim.bin_filling import BinFillError
-    from harnesspick.sim.bin_store import bin_file_name, read_bin_file, scene_key, write_bin_file
+    from harnesspick.sim.bin_store import bin_file_name, read_bin_file, write_bin_file
     from harnesspick.sim.bin_store import cache_dir as bin_cache_dir
 
     layout = layout or CellLayout()
     cfg = cfg or InterlockConfig()
-    key = scene_key(recipe(cfg), harness.digest(), n, seed, layout.main_bin.model_dump(mode="json"),
-                    cfg.model_dump(mode="json"))
+    key = interlock_scene_key(harness, n, seed, layout, cfg)
     path = bin_cache_dir(cache_dir) / bin_file_name(harness.name, n, seed, key)
-    if path.exists():
+    if path.exists() and not rebuild:
         from harnesspick.sim.bin_filling import SettledBin
 
         meta, qpos = read_bin_file(path)
