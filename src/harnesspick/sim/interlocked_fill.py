@@ -78,6 +78,11 @@ class InterlockConfig(BaseModel):
     shake_frequency: float = Field(3.0, ge=0.0, description="Hz")
     shake_duration: float = Field(0.0, ge=0.0, description="s of shaking with the drop walls up (0: none)")
     batch: int = Field(6, ge=1, description="rings: harnesses placed per round before the round falls")
+    round_height: float | None = Field(None, gt=0.0, lt=0.6, description="rings: height of the box a round is"
+                                       " placed in, above the pile's top (m); None: one ring's (0.28 m)")
+    thread_in_round: bool = Field(False, description="rings: a ring may also thread through rings of its own round"
+                                  " (with batch = n and a tall round_height: all co-placed, threaded through the"
+                                  " depth of the cloud)")
     batch_fall: float = Field(0.4, gt=0.0, description="rings: s a round falls before the next is placed")
     tries_per_harness: int = Field(3000, ge=1, description="curves drawn per harness before the bin is redrawn")
     roll_jitter: float = Field(0.3, ge=0.0, description="rings: rad std of the turn about the ring's axis")
@@ -316,7 +321,7 @@ def _place_all(model: mujoco.MjModel, data: mujoco.MjData, sim: Simulation, harn
         if cfg.design == "rings":
             top = max([floor_z] + [float(t[:, 2].max()) for t in trunks])
             hi = full.hi.copy()
-            hi[2] = max(top, floor_z + 0.05) + cfg.ring_diameter[1] + 0.03
+            hi[2] = max(top, floor_z + 0.05) + (cfg.round_height or cfg.ring_diameter[1] + 0.03)
             box = _Box(full.lo, hi)
             targets = [k for k, t in enumerate(trunks) if t[:, 2].max() > top - cfg.thread_depth]
         else:
@@ -371,6 +376,8 @@ def _place_all(model: mujoco.MjModel, data: mujoco.MjData, sim: Simulation, harn
             placed_ids.append(i)
             trunks.append(pts)
             others = np.concatenate([others, _segs(pts)])
+            if cfg.thread_in_round and cfg.design == "rings":
+                targets.append(len(trunks) - 1)
             threaded += int(thread)
             this_round += 1
         for j in placed_ids[-this_round:]:
