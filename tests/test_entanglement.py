@@ -139,7 +139,7 @@ def test_linked_rings_posed_in_mujoco_through_the_harness_builder_are_measured_l
     a = ring_curve(c, EY, EZ, r, 0.0, links, seg, pitch=0.045)
     # the second ring pierces the first's disk (the y-z plane) at its centre, along x, its gap away from it
     b = ring_curve(c + [0.0, 0.0, r], EX, EZ, r, np.pi / 2 + 0.5, links, seg, pitch=0.045)
-    far = ring_curve(c + [0.0, 0.3, 0.0], EY, EZ, r, 0.0, links, seg, pitch=0.045)
+    far = ring_curve(c + [0.0, -0.14, 0.35], EY, EZ, r, 0.0, links, seg, pitch=0.045)  # above, clear of both
     assert abs(linking_number(a, b)) == pytest.approx(1.0, abs=1e-3)
     for i, pts in enumerate((a, b, far)):
         pose_trunk(m, d, i, pts, normal=_ring_normal(pts))
@@ -158,7 +158,8 @@ def test_an_interlocked_ring_bin_starts_clear_settles_in_the_bin_and_stays_linke
     from harnesspick.sim.interlocked_fill import InterlockConfig, interlocked_bin
 
     h = get_harness_spec("medium")
-    cfg = InterlockConfig(design="rings", threaded_fraction=1.0)
+    # the one-round form: all four co-placed, each may thread through those placed before it
+    cfg = InterlockConfig(design="rings", threaded_fraction=1.0, batch=4, round_height=0.4, thread_in_round=True)
     sb = interlocked_bin(h, 4, 0, cfg=cfg, cache_dir=tmp_path)
     assert sb.stats["threaded"] >= 2
     assert sb.stats["initial_min_contact_dist_m"] >= 0.0  # no placement penetrated anything
@@ -171,4 +172,7 @@ def test_an_interlocked_ring_bin_starts_clear_settles_in_the_bin_and_stays_linke
 
     cell = SimCell(sb)
     assert cell.truth.locations() == ["main_bin"] * 4
+    cell.sim.step(1)
+    me = measure_sim(cell.sim.model, cell.sim.data, 4)
+    assert np.triu(me.linked(), 1).sum() >= 1  # threaded rings are still linked after falling and settling
     cell.close()
