@@ -9,7 +9,7 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from harnesspick.devices.interfaces import MotionResult, Pose, WrenchSample
+from harnesspick.devices.interfaces import IKSolution, MotionResult, Pose, WrenchSample
 from harnesspick.policy.closed_loop import ClosedLoop, Devices
 from harnesspick.policy.config import PolicyConfig
 from harnesspick.policy.methods import (
@@ -160,6 +160,9 @@ class FakeArm:
 
     def stop(self) -> None:
         pass
+
+    def query_ik(self, target: Pose, q_start=None) -> IKSolution:
+        return IKSolution(True, 0.0, 0.0, self.q.copy())
 
 
 class Grasp:

@@ -77,6 +77,22 @@ class MotionResult:
     bring the arm into itself ("self_collision"), or it breaks the backend's own limits ("limits")."""
 
 
+@dataclass(frozen=True)
+class IKSolution:
+    """An arm's answer to "can the TCP reach this pose?", asked before any motion (:meth:`Arm.query_ik`).
+
+    ``reachable``: the solution is within the arm's own IK tolerances (those that make it refuse a move);
+    ``position_error`` (m) and ``orientation_error`` (rad): how far the best solution found misses the target (NaN
+    where the backend cannot tell); ``joints``: that solution (rad, J0..J5) or None; ``reason``: why not reachable,
+    or a note (e.g. a backend without kinematics that could not check), '' otherwise."""
+
+    reachable: bool
+    position_error: float = float("nan")
+    orientation_error: float = float("nan")
+    joints: np.ndarray | None = None
+    reason: str = ""
+
+
 Monitor = Callable[[], bool]
 """Called once per control period during a motion; returning True stops the motion at once."""
 
@@ -112,6 +128,11 @@ class Arm(Protocol):
     ) -> MotionResult: ...
 
     def stop(self) -> None: ...
+
+    def query_ik(self, target: Pose, q_start: Vector | None = None) -> IKSolution:
+        """Whether the TCP can reach ``target`` (base frame), solved from ``q_start`` (rad; default: the current
+        joints) the way a joint move to it would be; moves nothing."""
+        ...
 
 
 @runtime_checkable

@@ -37,6 +37,7 @@ from harnesspick.devices.interfaces import (
     ArmSide,
     CameraCalibration,
     DepthFrame,
+    IKSolution,
     Monitor,
     MotionResult,
     Pose,
@@ -512,6 +513,17 @@ class ReplayArm:
         self.stop_requested = True
         now = self.clock.now()
         self.events.append(ReplayEvent(now, now, self.name, "stop"))
+
+    def query_ik(self, target: Pose, q_start: Vector | None = None) -> IKSolution:
+        """:meth:`~harnesspick.devices.interfaces.Arm.query_ik` through the ``ik`` callable (None from it:
+        unreachable); without one the replay has no kinematics: reachable, with a note saying it was not checked."""
+        if self.ik is None:
+            return IKSolution(True, reason="not checked: the replay arm has no kinematics")
+        q0 = self._q.copy() if q_start is None else np.asarray(q_start, dtype=float)
+        q = self.ik(target, q0)
+        if q is None:
+            return IKSolution(False, reason="no IK solution")
+        return IKSolution(True, joints=np.asarray(q, dtype=float))
 
     def _refuse(self, action: str, reason: str, detail: dict[str, Any],
                 kind: Literal["ik", "limits"] = "limits") -> MotionResult:

@@ -3,7 +3,9 @@ baselines' attempt (Lift-G, Circle-A).
 
 Algorithm 1 as run here (readings of its ambiguous points in docs/closed-loop.md)::
 
-    grasp the best reachable candidate; nothing between the jaws -> end ("nothing grasped")
+    grasp the best candidate that passes the pre-check (IK of the approach and grasp poses, the hand's swept volume
+    on the descent against the height map) and closes on something; skipped, blocked and empty closes are recorded
+    and the next candidate is tried; none -> end ("grasp failed" / "nothing grasped")
     N_transport = 0
     loop:
         Lift with force monitoring (first: straight up; later: back above the main bin)
@@ -29,13 +31,15 @@ from typing import Any, Literal, get_args
 import numpy as np
 
 from harnesspick.devices.errors import DeviceError
-from harnesspick.devices.interfaces import Arm, Chest, ForceTorqueSensor, Gripper, WrenchSample
+from harnesspick.devices.interfaces import Arm, Chest, ForceTorqueSensor, Gripper, Pose, WrenchSample
+from harnesspick.perception.depth_image import HeightMap
+from harnesspick.perception.descent_check import check_descent
 from harnesspick.policy.config import PolicyConfig
 from harnesspick.policy.tuning import OnlineTuner
 from harnesspick.primitives.base import PrimitiveLog
 from harnesspick.primitives.circle import circle, helix_height
 from harnesspick.primitives.orientation import tilt_forward
-from harnesspick.primitives.pick import grasp
+from harnesspick.primitives.pick import approach_and_grasp_poses, grasp
 from harnesspick.primitives.regrasp import regrasp
 from harnesspick.primitives.spin import spin
 from harnesspick.primitives.swing import swing
@@ -106,6 +110,9 @@ class AttemptResult:
     message: str = ""
     grasp: dict[str, Any] | None = None
     grasp_index: int | None = None
+    candidates: list[dict[str, Any]] = field(default_factory=list)
+    """One entry per grasp candidate looked at, in rank order: ``index``, ``status`` ("skipped": failed the
+    pre-check, no motion; "failed": tried and not held; "grasped") and ``reason``."""
     primitives: list[PrimitiveLog] = field(default_factory=list)
     decisions: list[str] = field(default_factory=list)
     thresholds_before: dict[str, Any] = field(default_factory=dict)
@@ -140,6 +147,7 @@ class AttemptResult:
             prims.append(d)
         return {
             "outcome": self.outcome, "message": self.message, "grasp": self.grasp, "grasp_index": self.grasp_index,
+            "candidates": self.candidates,
             "primitives": prims, "decisions": self.decisions, "thresholds_before": self.thresholds_before,
             "thresholds_after": self.thresholds_after, "tuning": self.tuning, "n_transport": self.n_transport,
             "n_swing": self.n_swing, "n_regrasp": self.n_regrasp, "n_circle": self.n_circle, "steps": self.steps,
@@ -197,27 +205,81 @@ class _Attempt:
     def holding(self) -> bool:
         return self.dev.main_gripper.is_closed() and self.dev.main_gripper.width() >= self.cfg.loop.empty_width
 
-    def grasp_first(self, candidates: Sequence[Any]) -> bool:
-        """Grasp the first candidate that can be reached and closed on; False if none."""
-        d, p = self.dev, self.cfg.poses
-        safe = p.safe_height
-        for i, g in enumerate(list(candidates)[: self.cfg.loop.max_grasp_candidates]):
+    def precheck(self, pose: Pose, height_map: HeightMap | None) -> str:
+        """Why a candidate cannot be executed ('' = it can), asked before any motion: the arm's IK for the pose above
+        the grasp and for the grasp pose (from the approach's solution, as the descent starts there), then the
+        hand's swept volume on the descent against ``height_map`` (where it has its calibration;
+        :func:`~harnesspick.perception.descent_check.check_descent`)."""
+        d, c = self.dev, self.cfg
+        above, target = approach_and_grasp_poses(pose, c.poses.safe_height, d.main.tool_pose())
+        ik = d.main.query_ik(above)
+        if not ik.reachable:
+            return f"unreachable: approach pose {np.round(above.position, 3).tolist()} m: {ik.reason}"
+        ik_g = d.main.query_ik(target, ik.joints)
+        if not ik_g.reachable:
+            return f"unreachable: grasp pose {np.round(target.position, 3).tolist()} m: {ik_g.reason}"
+        if height_map is not None and height_map.calibration is not None and c.loop.check_descent:
+            chk = check_descent(height_map, pose, c.descent)
+            if not chk.clear:
+                return chk.reason
+        return ""
+
+    def grasp_first(self, candidates: Sequence[Any], height_map: HeightMap | None = None) -> bool:
+        """Grasp the first candidate that passes :meth:`precheck` and closes on something (jaw width at least
+        ``loop.empty_width``); False if none. At most ``loop.max_grasp_candidates`` are tried with motion; skipped
+        ones cost none. Every candidate's fate and reason goes to ``res.candidates`` and the decisions."""
+        d, c = self.dev, self.cfg
+        safe = c.poses.safe_height
+        n_tried = 0
+        for i, g in enumerate(list(candidates)):
+            if n_tried >= c.loop.max_grasp_candidates:
+                self.decide(f"{c.loop.max_grasp_candidates} grasp candidates tried: candidates {i}.. left untried")
+                break
             pose = g.pose if hasattr(g, "pose") else g
             if pose is None:
+                self._candidate(i, "skipped", "no base-frame pose (no camera calibration)")
                 continue
-            log = self.record(grasp(d.main, d.main_gripper, d.ft, pose, safe_height=safe,
-                                    f_max=self.cfg.thresholds.f_max))
-            if log.ok:
+            why = self.precheck(pose, height_map) if c.loop.precheck else ""
+            if why:
+                self._candidate(i, "skipped", why)
+                continue
+            n_tried += 1
+            log = self.record(grasp(d.main, d.main_gripper, d.ft, pose, safe_height=safe, f_max=c.thresholds.f_max))
+            width = float(log.params.get("closed_width", d.main_gripper.width()))
+            if log.ok and width >= c.loop.empty_width:
                 self.res.grasp_index = i
                 self.res.grasp = g.as_dict() if hasattr(g, "as_dict") else {"position": list(map(float, pose.position))}
-                self.decide(f"grasp candidate {i}: closed at width {d.main_gripper.width() * 1000:.1f} mm")
+                self._candidate(i, "grasped", f"closed at width {width * 1000:.1f} mm")
                 return True
-            self.decide(f"grasp candidate {i} failed: {log.message}")
+            if log.ok:
+                self._candidate(i, "failed", f"closed on nothing: jaw width {width * 1000:.1f} mm < empty_width "
+                                             f"{c.loop.empty_width * 1000:.1f} mm")
+            elif all(m.duration == 0.0 for m in log.motions):
+                self._candidate(i, "failed", f"{log.message} (refused by the arm before moving)")
+                continue  # nothing moved: the hand is still where it was, open
+            else:
+                self._candidate(i, "failed", log.message)
             d.main_gripper.open()
             # Away from whatever stopped the descent: no F_max guard (the contact force is what it backs out of).
             self.record(monitored_move(d.main, d.ft, (*pose.position[:2], safe), None, float("inf"), 0.5,
                                        name="retreat"))
         return False
+
+    def _candidate(self, i: int, status: str, reason: str) -> None:
+        self.res.candidates.append({"index": i, "status": status, "reason": reason})
+        verb = {"skipped": "skipped (no motion)", "failed": "failed", "grasped": "grasped"}[status]
+        self.decide(f"grasp candidate {i} {verb}: {reason}")
+
+    def no_grasp(self) -> _End:
+        """The end of an attempt whose every candidate failed: "nothing_grasped" when every tried candidate closed on
+        nothing, else "grasp_failed"; the message counts the fates."""
+        cands = self.res.candidates
+        n_skip = sum(x["status"] == "skipped" for x in cands)
+        tried = [x for x in cands if x["status"] == "failed"]
+        empty = [x for x in tried if x["reason"].startswith("closed on nothing")]
+        msg = (f"no grasp candidate held: {len(cands)} looked at, {n_skip} skipped by the pre-check, {len(tried)} "
+               f"tried ({len(empty)} closed on nothing)")
+        return _End("nothing_grasped" if tried and len(empty) == len(tried) else "grasp_failed", msg)
 
     def chest_back(self) -> None:
         """Turn the chest back to 0 if a transport turned it (before anything but the put)."""
@@ -239,6 +301,23 @@ class _Attempt:
         self.res.robot_time = self.now() - self.t0
 
 
+def grasp_step(dev: Devices, cfg: PolicyConfig, candidates: Sequence[Any], height_map: HeightMap | None = None,
+               observer: Observer | None = None) -> AttemptResult:
+    """The grasp of an attempt alone, as both policies run it (pre-check, tries, empty-close detection): outcome
+    "grasped" is not an :data:`Outcome`, so the result's outcome stays "unknown" when a candidate closed on something
+    (``grasp_index`` says which), else "grasp_failed" / "nothing_grasped" with the reasons in ``candidates``. The
+    hand stays where the grasp left it (closed in the pile, or above the bin after a miss). For benchmarks."""
+    a = _Attempt(dev, cfg, observer)
+    try:
+        if not a.grasp_first(candidates, height_map):
+            e = a.no_grasp()
+            a.res.outcome, a.res.message = e.outcome, e.message
+    except _End as e:  # a safety abort or a budget
+        a.res.outcome, a.res.message = e.outcome, e.message
+    a.res.robot_time = a.now() - a.t0
+    return a.res
+
+
 class ClosedLoop:
     """Algorithm 1 with Algorithm 2's tuner. One instance carries the tuned thresholds across attempts."""
 
@@ -248,14 +327,16 @@ class ClosedLoop:
         self.cfg = cfg or PolicyConfig()
         self.tuner = tuner or OnlineTuner(self.cfg.thresholds)
 
-    def run(self, dev: Devices, candidates: Sequence[Any], observer: Observer | None = None) -> AttemptResult:
-        """One attempt on ranked grasp candidates (objects with a ``pose``, best first)."""
+    def run(self, dev: Devices, candidates: Sequence[Any], observer: Observer | None = None,
+            height_map: HeightMap | None = None) -> AttemptResult:
+        """One attempt on ranked grasp candidates (objects with a ``pose``, best first); ``height_map`` (the one the
+        candidates came from, with its calibration) lets the pre-check test the hand's descent against the pile."""
         a = _Attempt(dev, self.cfg, observer)
         a.res.thresholds_before = self.tuner.snapshot()
         n_hist = len(self.tuner.history)
         home = np.asarray(dev.main.joint_positions(), float)
         try:
-            self._loop(a, candidates)
+            self._loop(a, candidates, height_map)
         except _End as e:
             a.res.outcome, a.res.message = e.outcome, e.message
             a.decide(f"end: {e.message}")
@@ -265,11 +346,11 @@ class ClosedLoop:
         return a.res
 
     # -- the loop ------------------------------------------------------------------------------------------
-    def _loop(self, a: _Attempt, candidates: Sequence[Any]) -> None:
+    def _loop(self, a: _Attempt, candidates: Sequence[Any], height_map: HeightMap | None = None) -> None:
         """Algorithm 1: grasp, then lift / disentangle / transport until delivered, or an :class:`_End`."""
         c, d = self.cfg, a.dev
-        if not a.grasp_first(candidates):
-            raise _End("grasp_failed", "no grasp candidate could be reached and closed on")
+        if not a.grasp_first(candidates, height_map):
+            raise a.no_grasp()
         if not a.holding():
             d.main_gripper.open()
             raise _End("nothing_grasped", "the gripper closed on nothing")
@@ -371,9 +452,10 @@ class ClosedLoop:
             np.where(theta == 0, 1, theta))
         return np.where(np.array(c.theta0) == 0, 0.0, theta)
 
-    def attempt(self, dev: Devices, candidates: Sequence[Any], observer: Observer | None = None) -> AttemptResult:
+    def attempt(self, dev: Devices, candidates: Sequence[Any], observer: Observer | None = None,
+                height_map: HeightMap | None = None) -> AttemptResult:
         """Alias of :meth:`run` (the name the method registry calls)."""
-        return self.run(dev, candidates, observer)
+        return self.run(dev, candidates, observer, height_map)
 
     def _lift_q(self, d: Devices) -> np.ndarray:
         """The lift pose's orientation: the current yaw, tilted forward by ``poses.lift_tilt``."""
@@ -421,15 +503,15 @@ class OpenLoop:
         self.tuner = OnlineTuner(self.cfg.thresholds)
 
     def attempt(self, dev: Devices, candidates: Sequence[Any], observer: Observer | None = None,
-                action: int | None = None) -> AttemptResult:
+                action: int | None = None, height_map: HeightMap | None = None) -> AttemptResult:
         c, p, th, lc = self.cfg, self.cfg.poses, self.cfg.thresholds, self.cfg.loop
         act = self.action if action is None else action
         a = _Attempt(dev, c, observer)
         a.res.thresholds_before = a.res.thresholds_after = self.tuner.snapshot()
         home = np.asarray(dev.main.joint_positions(), float)
         try:
-            if not a.grasp_first(candidates):
-                raise _End("grasp_failed", "no grasp candidate could be reached and closed on")
+            if not a.grasp_first(candidates, height_map):
+                raise a.no_grasp()
             safe = p.safe_height
             # A helix rises while it circles: start it that much lower, so it ends at the lift height (the arm
             # reaches no higher, see CellPoses.lift_height).

@@ -27,6 +27,7 @@ import yaml
 from pydantic import Field
 
 from harnesspick.config_io import ConfigModel, read_mapping, validate_mapping
+from harnesspick.perception.descent_check import DescentCheckConfig
 from harnesspick.perception.fge import FGEConfig
 from harnesspick.primitives.circle import CircleConfig
 from harnesspick.primitives.regrasp import RegraspConfig
@@ -125,8 +126,19 @@ class LoopConfig(ConfigModel):
     )
     settle: float = Field(0.8, ge=0, description="hold before reading F_z^t at the goal (s)")
     fz_window: float = Field(0.5, gt=0, description="F_z^t = mean Fz over this window (original: 10 samples)")
-    max_grasp_candidates: int = Field(5, ge=1, description="grasp candidates tried in rank order")
-    empty_width: float = Field(0.002, ge=0, description="gripper width below this after closing: nothing grasped")
+    max_grasp_candidates: int = Field(
+        5, ge=1, description="grasp candidates tried with motion per attempt, in rank order (those the pre-check "
+        "skips do not count)",
+    )
+    empty_width: float = Field(
+        0.002, ge=0, description="jaw width below this after closing: nothing grasped; the hand opens, backs out and "
+        "tries the next candidate",
+    )
+    precheck: bool = Field(
+        True, description="before a candidate is tried: IK of its approach and grasp poses (Arm.query_ik) and, with "
+        "check_descent, the hand's swept volume against the height map; failing candidates are skipped unmoved",
+    )
+    check_descent: bool = Field(True, description="the pre-check includes the swept volume (PolicyConfig.descent)")
 
 
 class PolicyConfig(ConfigModel):
@@ -139,9 +151,13 @@ class PolicyConfig(ConfigModel):
     circle: CircleConfig = CircleConfig()
     poses: CellPoses = CellPoses()
     loop: LoopConfig = LoopConfig()
+    descent: DescentCheckConfig = Field(
+        DescentCheckConfig(), description="the hand's swept volume the pre-check tests against the height map",
+    )
     fge: FGEConfig = Field(
-        FGEConfig(holes="floor"),
-        description="FGE's parameters for the policy's grasps (max_grasps is set per call). Holes (no scanner return)"
+        FGEConfig(holes="floor", max_grasps=15),
+        description="FGE's parameters for the policy's grasps. max_grasps 15 (the original's 5 left 1-2 candidates"
+        " after the pre-check in some bins, docs/fge.md \"Enough candidates\"). Holes (no scanner return)"
         " count as floor, as in the original code: a structured-light scanner's shadows lie beside every cable, where"
         " the fingers go; as obstacles they left FGE without a grasp in most cluttered simulated bins"
         " (docs/bin-calibration.md). The descent's force guard stops a finger that meets something hidden there",

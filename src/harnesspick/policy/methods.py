@@ -107,16 +107,17 @@ class PickingMethod:
     def tuner(self) -> OnlineTuner:
         return self.policy.tuner
 
-    def candidates(self, camera: DepthCamera) -> tuple[list[Any], FGEResult]:
+    def candidates(self, camera: DepthCamera) -> tuple[list[Any], FGEResult, HeightMap]:
+        """Ranked candidates (``cfg.fge.max_grasps`` of FGE's), FGE's result and the height map they came from."""
         cfg = self.policy.cfg
-        hm, res = detect_candidates(camera, cfg, max_grasps=max(cfg.loop.max_grasp_candidates, 5))
+        hm, res = detect_candidates(camera, cfg, max_grasps=cfg.fge.max_grasps)
         cands: list[Any] = list(res.grasps)
         if self.ranker is not None and cands:
             cands = self.ranker.rank(hm, cands)
-        return cands, res
+        return cands, res, hm
 
     def attempt(self, dev: Devices, camera: DepthCamera, observer: Observer | None = None) -> AttemptResult:
-        cands, res = self.candidates(camera)
+        cands, res, hm = self.candidates(camera)
         if not cands:
             r = AttemptResult(outcome="grasp_failed", message=f"FGE found no grasp: {res.message}")
             r.thresholds_before = r.thresholds_after = self.tuner.snapshot()
@@ -126,9 +127,9 @@ class PickingMethod:
             if self.use_ranker_action:
                 action = getattr(cands[0], "action", None)
                 action = self.policy.cfg.circle.default_action if action is None else action
-            out = self.policy.attempt(dev, cands, observer, action=action)
+            out = self.policy.attempt(dev, cands, observer, action=action, height_map=hm)
         else:
-            out = self.policy.attempt(dev, cands, observer)
+            out = self.policy.attempt(dev, cands, observer, height_map=hm)
         out.decisions.insert(0, f"{self.name}: {len(cands)} candidates ({res.message}); ranker "
                                 f"{self.ranker.name if self.ranker else 'none (FGE order)'}")
         return out

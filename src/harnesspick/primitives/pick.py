@@ -35,6 +35,15 @@ def tool_pose_from_grasp(grasp_pose: Pose, current: Pose | None = None) -> Pose:
     return Pose(p, as_wxyz(r))
 
 
+def approach_and_grasp_poses(grasp_pose: Pose, safe_height: float, current: Pose | None = None) -> tuple[Pose, Pose]:
+    """The two TCP poses :func:`grasp` moves through (base frame): above the grasp at z = ``safe_height`` (or the
+    grasp's own height if higher), then the grasp itself (:func:`tool_pose_from_grasp`, nearer ``current``)."""
+    target = tool_pose_from_grasp(grasp_pose, current)
+    above = Pose(np.array([target.position[0], target.position[1], max(safe_height, target.position[2])]),
+                 target.quaternion)
+    return above, target
+
+
 def grasp(
     arm: Arm, gripper: Gripper, ft: ForceTorqueSensor, grasp_pose: Pose, safe_height: float,
     speed_scale: float = 1.0, tare_settle: float = 1.1, *, f_max: float,
@@ -42,12 +51,12 @@ def grasp(
     """Move above the grasp at base z = ``safe_height`` (clear of the bin rim), tare the sensor with the empty
     hand at rest, descend straight down (stopping if the wrist force exceeds ``f_max``: the hand met a wall or
     the pile), close. ``grasp_pose`` has x = closing direction. The move above the grasp is a straight line, or a
-    joint-space move where the line leaves the arm's reach (``params["approach"]`` says which)."""
+    joint-space move where the line leaves the arm's reach (``params["approach"]`` says which).
+    ``params["closed_width"]``: the jaw width after closing (m); whether that is a grasp is the caller's call
+    (``LoopConfig.empty_width``)."""
     log = PrimitiveLog("grasp", {"position": [float(x) for x in grasp_pose.position],
                                  "safe_height": safe_height})
-    target = tool_pose_from_grasp(grasp_pose, arm.tool_pose())
-    above = Pose(np.array([target.position[0], target.position[1], max(safe_height, target.position[2])]),
-                 target.quaternion)
+    above, target = approach_and_grasp_poses(grasp_pose, safe_height, arm.tool_pose())
     gripper.open()
     res = arm.move_tool(above, speed_scale=speed_scale, linear=True)
     log.motions.append(res)
@@ -78,6 +87,7 @@ def grasp(
         log.ok, log.message = False, f"descent failed: {why}"
         return log
     gripper.close()
+    log.params["closed_width"] = float(gripper.width())  # what a real gripper reports: the policy tells empty from it
     if not gripper.is_closed():
         log.ok, log.message = False, "gripper did not close"
     return log

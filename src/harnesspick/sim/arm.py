@@ -11,7 +11,16 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from harnesspick.devices.interfaces import ArmSide, Monitor, MotionResult, Pose, Vector, as_rotation, as_wxyz
+from harnesspick.devices.interfaces import (
+    ArmSide,
+    IKSolution,
+    Monitor,
+    MotionResult,
+    Pose,
+    Vector,
+    as_rotation,
+    as_wxyz,
+)
 from harnesspick.sim.arm_ik import _ArmIK
 from harnesspick.sim.control_config import ControlConfig
 from harnesspick.sim.engine import Simulation
@@ -114,6 +123,20 @@ class SimArm(_JointMover):
         return self.ik.solve(
             np.asarray(target.position, float), as_rotation(target.quaternion), 3 * self.ctrl.ik_max_iter
         )
+
+    def query_ik(self, target: Pose, q_start: Vector | None = None) -> IKSolution:
+        """:meth:`Arm.query_ik`: the IK a joint move to ``target`` solves (from ``q_start``, default the current
+        joints, then the retry seeds), judged by the tolerances that make :meth:`move_tool` refuse
+        (``ctrl.ik_fail_pos``, ``ctrl.ik_fail_rot``). Moves nothing."""
+        c = self.ctrl
+        p, r = np.asarray(target.position, float), as_rotation(target.quaternion)
+        q, ep, er = self.solve_ik(target, None if q_start is None else np.asarray(q_start, float))
+        if ep > c.ik_fail_pos or er > c.ik_fail_rot:
+            q, ep, er = self._solve_from_seeds(p, r, q, ep, er)
+        ok = ep <= c.ik_fail_pos and er <= c.ik_fail_rot
+        why = "" if ok else (f"IK misses by {ep * 1000:.1f} mm, {np.degrees(er):.2f} deg (tolerance "
+                             f"{c.ik_fail_pos * 1000:.1f} mm, {np.degrees(c.ik_fail_rot):.2f} deg)")
+        return IKSolution(ok, ep, er, q, why)
 
     def _solve_from_seeds(
         self, p: np.ndarray, r: Rotation, q: np.ndarray, ep: float, er: float

@@ -1,0 +1,147 @@
+"""The hand's swept volume on a grasp's descent, checked against the height map before the robot moves.
+
+FGE (:mod:`harnesspick.perception.fge`) checks the two open fingers at the grasp depth, in pixels. This module checks
+what the straight-down descent from the approach height to the grasp sweeps, in the robot's base frame: the two open
+fingers down to the fingertips' target and the hand body above them down to where it stops, ``finger_length`` above
+the tips. Every height-map pixel is placed in the base frame through the camera calibration (the camera ray through
+the pixel, cut at the pixel's own height), so the check does not depend on the map's scale or the camera's tilt.
+
+A part meets the pile when a pixel inside its footprint stands higher than the part's lower face at the end of the
+descent (plus ``tolerance``): the descent would stop that far short of the grasp. Holes (NaN, no return) are not
+counted, as the policy's FGE counts them as floor (``PolicyConfig.fge``); the descent's force guard stops a hand that
+meets what the scanner did not see.
+
+Lengths in metres. Tool frame of a grasp pose (FGE's :func:`~harnesspick.perception.fge.grasp_to_pose`): x = closing
+direction (horizontal), z = approach (down), position = the fingertips' target.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from harnesspick.devices.interfaces import Pose, as_rotation
+from harnesspick.perception.depth_image import HeightMap
+
+
+class HandVolume(BaseModel):
+    """The open hand seen from above, with the heights of its parts over the fingertips (m).
+
+    Defaults: the simulated NEXTAGE hand (``sim/robot_model.py``: ``_FINGER_HALF``, ``_HAND_BOX_HALF``,
+    ``gripper_stroke``), i.e. the original cell's SMC fingers (8 mm thick along the closing direction, 25 mm wide,
+    37 mm from the tips to the hand body) opened to 48 mm, on a chuck body 110 mm along the closing direction and
+    88 mm across it. The body's centre sits 1.8 mm off the fingers' mid-plane across the closing direction; the
+    footprint is widened by that on both sides (the hand may take a grasp either way round).
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    opening: float = Field(0.048, gt=0, description="open width between the fingers (m)")
+    finger_thickness: float = Field(0.008, gt=0, description="finger size along the closing direction (m)")
+    finger_width: float = Field(0.025, gt=0, description="finger size across the closing direction (m)")
+    finger_length: float = Field(0.037, gt=0, description="fingertips to the hand body's lower face (m)")
+    body_along: float = Field(0.110, gt=0, description="hand body size along the closing direction (m)")
+    body_across: float = Field(0.088 + 2 * 0.0018, gt=0, description="hand body size across it (m)")
+
+
+class DescentCheckConfig(BaseModel):
+    """Settings of :func:`check_descent` (m)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    hand: HandVolume = HandVolume()
+    tolerance: float = Field(
+        0.002, ge=0,
+        description="a pixel this little above a part's lower face does not block it (m): the height map's noise "
+        "(the simulated camera: 0.5 mm std, 4 sigma); cables yield that much to a finger",
+    )
+
+
+@dataclass(frozen=True)
+class DescentCheck:
+    """The answer of :func:`check_descent`.
+
+    ``clear``: nothing blocks the descent. ``part``: what meets the pile first ("fingers" / "hand body"; '' when
+    clear). ``blocked_above``: how far above the grasp depth the descent would stop (m, 0 when clear).
+    ``hit_height``: the highest pile point under that part (m above the bin floor; NaN when clear). ``reason``:
+    for the record.
+    """
+
+    clear: bool
+    part: str = ""
+    blocked_above: float = 0.0
+    hit_height: float = float("nan")
+    reason: str = ""
+
+
+def _pixel_points(hm: HeightMap, centre: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Base-frame (x, y) of the map's valid pixels within ``radius`` (m) of ``centre`` (x, y), and their base z."""
+    cal = hm.calibration
+    assert cal is not None
+    rows, cols = hm.shape
+    zc = float(hm.floor_z + np.nanmax(hm.height)) if np.isfinite(hm.height).any() else hm.floor_z
+    u0, v0, _ = cal.base_to_pixel(np.array([centre[0], centre[1], zc]))
+    r_px = int(math.ceil(radius / hm.m_per_px)) + 2
+    ua, ub = max(0, int(u0) - r_px), min(cols, int(u0) + r_px + 1)
+    va, vb = max(0, int(v0) - r_px), min(rows, int(v0) + r_px + 1)
+    if ua >= ub or va >= vb:
+        return np.empty((0, 2)), np.empty(0)
+    h = hm.height[va:vb, ua:ub].astype(np.float64)
+    vv, uu = np.mgrid[va:vb, ua:ub]
+    ok = np.isfinite(h)
+    h, uu, vv = h[ok], uu[ok], vv[ok]
+    ext = np.asarray(cal.extrinsic, dtype=np.float64)
+    rot, t = ext[:3, :3], ext[:3, 3]
+    rays = rot @ np.stack([(uu - cal.cx) / cal.fx, (vv - cal.cy) / cal.fy, np.ones_like(h)])
+    z = hm.floor_z + h
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (z - t[2]) / rays[2]
+    xy = (t[:2, None] + rays[:2] * s).T
+    good = np.isfinite(xy).all(axis=1)
+    return xy[good], z[good]
+
+
+def check_descent(hm: HeightMap, grasp_pose: Pose, config: DescentCheckConfig | None = None) -> DescentCheck:
+    """Check the straight-down descent to ``grasp_pose`` (base frame, fingertips' target, x = closing direction)
+    against the height map ``hm`` (which needs its camera calibration): the open fingers down to the tips' target,
+    the hand body down to ``finger_length`` above it. Raises ValueError for a map without calibration."""
+    if hm.calibration is None:
+        raise ValueError("check_descent needs a height map with its camera calibration (pixels to base frame)")
+    cfg = config or DescentCheckConfig()
+    hand = cfg.hand
+    c = np.asarray(grasp_pose.position, dtype=np.float64)
+    x_axis = as_rotation(grasp_pose.quaternion).apply([1.0, 0.0, 0.0])
+    xa = np.array([x_axis[0], x_axis[1]])
+    if np.linalg.norm(xa) < 1e-6:
+        raise ValueError("check_descent: the grasp's closing direction is vertical; expected a top-down grasp")
+    xa /= np.linalg.norm(xa)
+    ya = np.array([-xa[1], xa[0]])
+    half_out = hand.opening / 2 + hand.finger_thickness
+    radius = math.hypot(max(hand.body_along / 2, half_out), max(hand.body_across, hand.finger_width) / 2)
+    xy, z = _pixel_points(hm, c[:2], radius)
+    if z.size == 0:
+        return DescentCheck(True, reason="no valid height-map pixel under the hand")
+    d = xy - c[:2]
+    a, b = np.abs(d @ xa), np.abs(d @ ya)
+    tips = float(c[2])
+    parts = (
+        ("fingers", (a >= hand.opening / 2) & (a <= half_out) & (b <= hand.finger_width / 2), tips),
+        ("hand body", (a <= hand.body_along / 2) & (b <= hand.body_across / 2), tips + hand.finger_length),
+    )
+    worst: DescentCheck = DescentCheck(True)
+    for name, inside, bottom in parts:
+        if not inside.any():
+            continue
+        top = float(z[inside].max())
+        above = top - bottom
+        if above > cfg.tolerance and above > worst.blocked_above:
+            worst = DescentCheck(
+                False, name, above, top - hm.floor_z,
+                f"swept volume: the {name} meet the pile {above * 1e3:.0f} mm above the grasp depth "
+                f"(pile {(top - hm.floor_z) * 1e3:.0f} mm above the floor, fingertips' target "
+                f"{(tips - hm.floor_z) * 1e3:.0f} mm)",
+            )
+    return worst
