@@ -6,7 +6,9 @@ synthetic 512x512 cable bins at 1 mm/px (20 cables of 7 mm; also a dense bin of 
 median time per map and the overall medians, and ends with one JSON line:
 {"fge_median_ms_real": ..., "fge_median_ms_512": ..., ...}.
 
-    python bench/bench_fge.py [--repeats 15] [--depth-dir DIR]
+    python bench/bench_fge.py [--repeats 15] [--depth-dir DIR] [--max-grasps N]
+
+``--max-grasps``: FGE's ``max_grasps`` (default: ``FGEConfig``'s 5; the policy asks for ``PolicyConfig().fge``'s 15).
 """
 
 from __future__ import annotations
@@ -43,9 +45,12 @@ def main() -> None:
     ap.add_argument("--depth-dir", type=Path, default=DEFAULT_DEPTH_DIR)
     ap.add_argument("--synthetic-seeds", type=int, default=5)
     ap.add_argument("--no-sim", action="store_true", help="skip the simulated-camera map (needs MuJoCo)")
+    ap.add_argument("--max-grasps", type=int, default=None, help="FGE's max_grasps (default: FGEConfig's)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     config, hand = FGEConfig(), HandModel()
+    if args.max_grasps is not None:
+        config = config.model_copy(update={"max_grasps": args.max_grasps})
     print(f"FGE benchmark: one thread, {args.repeats} repeats per map, defaults {config.angle_step_deg} deg, "
           f"depth step {config.depth_step * 1e3:.0f} mm, hand {hand.finger_width * 1e3:.0f}x"
           f"{hand.finger_length * 1e3:.0f} mm / {hand.opening * 1e3:.0f} mm opening")
@@ -96,7 +101,7 @@ def main() -> None:
     print(f"median synthetic 512x512 ({len(syn)}): {med(syn)} ms; dense (60 cables): {med(dense)} ms")
     if sim_full:
         print(f"simulated camera: full 512x512 {med(sim_full)} ms; bin crop {med(sim_roi)} ms")
-    print(json.dumps({"fge_median_ms_real": med(real), "fge_median_ms_512": med(syn),
+    print(json.dumps({"max_grasps": config.max_grasps, "fge_median_ms_real": med(real), "fge_median_ms_512": med(syn),
                       "fge_median_ms_harness": med(harness), "fge_median_ms_512_dense": med(dense),
                       "fge_median_ms_sim512": med(sim_full), "fge_median_ms_sim_bin": med(sim_roi)}))
 

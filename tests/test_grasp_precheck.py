@@ -8,14 +8,13 @@ import json
 
 import numpy as np
 import pytest
+from test_closed_loop import Grasp, const, make, names, ramp
 
-from harnesspick.devices.interfaces import CameraCalibration, IKSolution, Pose
+from harnesspick.devices.interfaces import CameraCalibration, IKSolution, MotionResult, Pose
 from harnesspick.perception.depth_image import HeightMap
 from harnesspick.perception.descent_check import DescentCheckConfig, HandVolume, check_descent
 from harnesspick.policy.closed_loop import grasp_step
 from harnesspick.policy.config import PolicyConfig
-
-from test_closed_loop import Grasp, const, make, names, ramp
 
 PX = 0.001  # m per pixel of the synthetic maps
 FLOOR_Z = -0.20  # base z of the bin floor
@@ -211,3 +210,49 @@ def test_sim_arm_ik_query_answers_without_moving():
     assert near.reachable and near.reason == "" and near.joints is not None and near.position_error <= 2e-3
     assert not far.reachable and far.reason.startswith("IK misses by") and far.position_error > 0.5
     assert np.abs(arm.joint_positions() - q).max() < 1e-9
+
+
+def test_replay_arm_ik_query_through_its_ik_callable_or_says_it_did_not_check():
+    from harnesspick.devices.replay import ReplayArm, ReplayClock
+
+    bare = ReplayArm("right", ReplayClock())
+    ans = bare.query_ik(Pose(np.zeros(3)))
+    assert ans.reachable and "not checked" in ans.reason
+    arm = ReplayArm("right", ReplayClock(), ik=lambda pose, q: None if pose.position[0] > 1.0 else q)
+    assert arm.query_ik(Pose(np.zeros(3))).reachable
+    assert not arm.query_ik(Pose(np.array([1.5, 0.0, 0.0]))).reachable
+
+
+def test_a_candidate_the_arm_refuses_before_moving_needs_no_retreat():
+    w, dev, loop = make({"lift": [ramp(0.0, 0.8)], "transport": [const(0.8)]})
+    _with_ik(dev, [])
+    arm = dev.main
+    move_tool = arm.move_tool
+    refusals = [2]  # the straight line and the joint move above the first candidate
+
+    def refuse_first(target, speed_scale=1.0, monitor=None, linear=True):
+        if refusals[0]:
+            refusals[0] -= 1
+            return MotionResult(False, False, 0.0, "self-collision: the path would fold the hand", arm.q.copy(),
+                                refused="self_collision")
+        return move_tool(target, speed_scale, monitor, linear)
+
+    arm.move_tool = refuse_first
+    res = loop.run(dev, [Grasp(0.30, -0.20), Grasp(0.32, -0.22)])
+    assert res.outcome == "delivered", res.message
+    assert [c["status"] for c in res.candidates] == ["failed", "grasped"]
+    assert "refused by the arm before moving" in res.candidates[0]["reason"]
+    assert names(res)[:2] == ["grasp", "grasp"]
+
+
+def test_hand_volume_defaults_are_the_simulated_hands():
+    from harnesspick.sim import robot_model as rm
+
+    hand = HandVolume()
+    assert hand.opening == pytest.approx(rm.RobotConfig().gripper_stroke)
+    assert hand.finger_thickness == pytest.approx(2 * rm._FINGER_HALF[1])
+    assert hand.finger_width == pytest.approx(2 * rm._FINGER_HALF[2])
+    assert hand.finger_length == pytest.approx(2 * rm._FINGER_HALF[0])
+    assert hand.body_along == pytest.approx(2 * rm._HAND_BOX_HALF[1])
+    offset = abs(rm._HAND_BOX_POS[2] - rm._FINGER_POS[2])
+    assert hand.body_across == pytest.approx(2 * (rm._HAND_BOX_HALF[2] + offset))
