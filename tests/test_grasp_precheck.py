@@ -48,6 +48,7 @@ def _block(hm: HeightMap, x0: float, x1: float, y0: float, y1: float, top: float
 
 
 GRASP_X, GRASP_Y = 0.30, -0.10
+CFG_SAFE = PolicyConfig().poses.safe_height
 TIPS = 0.005  # fingertips' target, m above the floor
 CLOSING_ALONG_X = np.array([0.0, 1.0, 0.0, 0.0])  # (w, x, y, z): x axis = base x, z axis = base -z
 
@@ -256,3 +257,23 @@ def test_hand_volume_defaults_are_the_simulated_hands():
     assert hand.body_along == pytest.approx(2 * rm._HAND_BOX_HALF[1])
     offset = abs(rm._HAND_BOX_POS[2] - rm._FINGER_POS[2])
     assert hand.body_across == pytest.approx(2 * (rm._HAND_BOX_HALF[2] + offset))
+
+
+def test_a_candidate_in_reach_only_with_the_wrist_turned_is_taken_so():
+    from harnesspick.primitives.pick import approach_and_grasp_poses
+
+    w, dev, loop = make({"lift": [ramp(0.0, 0.8)], "transport": [const(0.8)]})
+    g = Grasp(0.30, -0.20)
+    near_roll = approach_and_grasp_poses(g.pose, CFG_SAFE, dev.main.tool_pose())[0].quaternion
+
+    def query_ik(target: Pose, q_start=None) -> IKSolution:
+        same = abs(float(np.dot(target.quaternion, near_roll))) > 1 - 1e-9
+        if same:
+            return IKSolution(False, 0.05, 0.0, None, "IK misses by 50.0 mm")
+        return IKSolution(True, 0.0, 0.0, dev.main.q.copy())
+
+    dev.main.query_ik = query_ik
+    res = loop.run(dev, [g])
+    assert res.outcome == "delivered", res.message
+    assert res.primitives[0].params["turned"] is True
+    assert any("wrist turned 180 deg: taking that" in d for d in res.decisions)

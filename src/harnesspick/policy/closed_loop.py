@@ -205,24 +205,32 @@ class _Attempt:
     def holding(self) -> bool:
         return self.dev.main_gripper.is_closed() and self.dev.main_gripper.width() >= self.cfg.loop.empty_width
 
-    def precheck(self, pose: Pose, height_map: HeightMap | None) -> str:
-        """Why a candidate cannot be executed ('' = it can), asked before any motion: the arm's IK for the pose above
-        the grasp and for the grasp pose (from the approach's solution, as the descent starts there), then the
-        hand's swept volume on the descent against ``height_map`` (where it has its calibration;
-        :func:`~harnesspick.perception.descent_check.check_descent`)."""
+    def precheck(self, pose: Pose, height_map: HeightMap | None) -> tuple[str, bool]:
+        """Why a candidate cannot be executed ('' = it can) and whether it needs the wrist turned, asked before any
+        motion: the arm's IK for the pose above the grasp and for the grasp pose (from the approach's solution, as
+        the descent starts there), for the wrist roll nearer the current one, else for the other (the jaws are
+        symmetric); then the hand's swept volume on the descent against ``height_map`` (where it has its
+        calibration; :func:`~harnesspick.perception.descent_check.check_descent`)."""
         d, c = self.dev, self.cfg
-        above, target = approach_and_grasp_poses(pose, c.poses.safe_height, d.main.tool_pose())
-        ik = d.main.query_ik(above)
-        if not ik.reachable:
-            return f"unreachable: approach pose {np.round(above.position, 3).tolist()} m: {ik.reason}"
-        ik_g = d.main.query_ik(target, ik.joints)
-        if not ik_g.reachable:
-            return f"unreachable: grasp pose {np.round(target.position, 3).tolist()} m: {ik_g.reason}"
+        why = ""
+        for turned in (False, True):
+            above, target = approach_and_grasp_poses(pose, c.poses.safe_height, d.main.tool_pose(), turned)
+            ik = d.main.query_ik(above)
+            if not ik.reachable:
+                why = why or f"unreachable: approach pose {np.round(above.position, 3).tolist()} m: {ik.reason}"
+                continue
+            ik_g = d.main.query_ik(target, ik.joints)
+            if not ik_g.reachable:
+                why = why or f"unreachable: grasp pose {np.round(target.position, 3).tolist()} m: {ik_g.reason}"
+                continue
+            break
+        else:
+            return why + " (and with the wrist turned 180 deg)", False
         if height_map is not None and height_map.calibration is not None and c.loop.check_descent:
             chk = check_descent(height_map, pose, c.descent)
             if not chk.clear:
-                return chk.reason
-        return ""
+                return chk.reason, turned
+        return "", turned
 
     def grasp_first(self, candidates: Sequence[Any], height_map: HeightMap | None = None) -> bool:
         """Grasp the first candidate that passes :meth:`precheck` and closes on something (jaw width at least
@@ -239,12 +247,15 @@ class _Attempt:
             if pose is None:
                 self._candidate(i, "skipped", "no base-frame pose (no camera calibration)")
                 continue
-            why = self.precheck(pose, height_map) if c.loop.precheck else ""
+            why, turned = self.precheck(pose, height_map) if c.loop.precheck else ("", False)
             if why:
                 self._candidate(i, "skipped", why)
                 continue
+            if turned:
+                self.decide(f"grasp candidate {i}: in reach only with the wrist turned 180 deg: taking that")
             n_tried += 1
-            log = self.record(grasp(d.main, d.main_gripper, d.ft, pose, safe_height=safe, f_max=c.thresholds.f_max))
+            log = self.record(grasp(d.main, d.main_gripper, d.ft, pose, safe_height=safe, f_max=c.thresholds.f_max,
+                                    turned=turned))
             width = float(log.params.get("closed_width", d.main_gripper.width()))
             if log.ok and width >= c.loop.empty_width:
                 self.res.grasp_index = i

@@ -35,10 +35,15 @@ def tool_pose_from_grasp(grasp_pose: Pose, current: Pose | None = None) -> Pose:
     return Pose(p, as_wxyz(r))
 
 
-def approach_and_grasp_poses(grasp_pose: Pose, safe_height: float, current: Pose | None = None) -> tuple[Pose, Pose]:
+def approach_and_grasp_poses(grasp_pose: Pose, safe_height: float, current: Pose | None = None,
+                             turned: bool = False) -> tuple[Pose, Pose]:
     """The two TCP poses :func:`grasp` moves through (base frame): above the grasp at z = ``safe_height`` (or the
-    grasp's own height if higher), then the grasp itself (:func:`tool_pose_from_grasp`, nearer ``current``)."""
+    grasp's own height if higher), then the grasp itself (:func:`tool_pose_from_grasp`, nearer ``current``; with
+    ``turned`` the other of the two symmetric solutions, the wrist rolled 180 deg about the approach)."""
     target = tool_pose_from_grasp(grasp_pose, current)
+    if turned:
+        q = as_wxyz(as_rotation(target.quaternion) * Rotation.from_euler("z", 180, degrees=True))
+        target = Pose(target.position, q)
     above = Pose(np.array([target.position[0], target.position[1], max(safe_height, target.position[2])]),
                  target.quaternion)
     return above, target
@@ -46,17 +51,18 @@ def approach_and_grasp_poses(grasp_pose: Pose, safe_height: float, current: Pose
 
 def grasp(
     arm: Arm, gripper: Gripper, ft: ForceTorqueSensor, grasp_pose: Pose, safe_height: float,
-    speed_scale: float = 1.0, tare_settle: float = 1.1, *, f_max: float,
+    speed_scale: float = 1.0, tare_settle: float = 1.1, *, f_max: float, turned: bool = False,
 ) -> PrimitiveLog:
     """Move above the grasp at base z = ``safe_height`` (clear of the bin rim), tare the sensor with the empty
     hand at rest, descend straight down (stopping if the wrist force exceeds ``f_max``: the hand met a wall or
     the pile), close. ``grasp_pose`` has x = closing direction. The move above the grasp is a straight line, or a
     joint-space move where the line leaves the arm's reach (``params["approach"]`` says which).
     ``params["closed_width"]``: the jaw width after closing (m); whether that is a grasp is the caller's call
-    (``LoopConfig.empty_width``)."""
+    (``LoopConfig.empty_width``). ``turned``: take the other of the two symmetric wrist rolls
+    (:func:`approach_and_grasp_poses`), where the policy's pre-check found only that one in reach."""
     log = PrimitiveLog("grasp", {"position": [float(x) for x in grasp_pose.position],
-                                 "safe_height": safe_height})
-    above, target = approach_and_grasp_poses(grasp_pose, safe_height, arm.tool_pose())
+                                 "safe_height": safe_height, "turned": turned})
+    above, target = approach_and_grasp_poses(grasp_pose, safe_height, arm.tool_pose(), turned)
     gripper.open()
     res = arm.move_tool(above, speed_scale=speed_scale, linear=True)
     log.motions.append(res)
