@@ -14,6 +14,7 @@ Prints a line per bin and one JSON line: {"grasp_failure_rate": failed / attempt
 hi], "attempts": n, "by_type": {...}, "skips": {reason kind: count}, ...}.
 
     python bench/bench_grasp.py [--per-bin 5] [--seeds 0 .. 11] [--types 15m 25m 8l] [--quick] [--jsonl FILE]
+    python bench/bench_grasp.py --survivors   # no grasps: how many of each bin's FGE candidates pass the pre-check
 """
 
 from __future__ import annotations
@@ -114,6 +115,33 @@ def run_bin(cell: SimCell, cfg: PolicyConfig, per_bin: int, settle: float, out: 
     return row
 
 
+def survivors(cfg: PolicyConfig, types: list[str], seeds: list[int]) -> None:
+    """For each bin's first view: how many of FGE's candidates (and of its top 5) pass the pre-check; one JSON line."""
+    from harnesspick.policy.closed_loop import _Attempt
+
+    out: dict[str, dict] = {}
+    for t in types:
+        harness, n = TYPES[t]
+        passing, passing5, fates = [], [], Counter()
+        for seed in seeds:
+            cell = SimCell.create(harness, n=n, seed=seed)
+            hm, fge = detect_candidates(cell.camera, cfg, cfg.fge.max_grasps)
+            a = _Attempt(Devices.of_cell(cell), cfg, None)
+            ok = []
+            for g in fge.grasps:
+                why, _ = a.precheck(g.pose, hm)
+                ok.append(not why)
+                fates[kind_of(why) if why else "passes"] += 1
+            passing.append(sum(ok))
+            passing5.append(sum(ok[:5]))
+            cell.close()
+            print(f"{t} seed {seed}: {sum(ok)} of {len(ok)} pass ({sum(ok[:5])} of the top 5)", flush=True)
+        out[t] = {"bins": len(seeds), "passing_median": float(np.median(passing)), "passing_min": min(passing),
+                  "top5_passing_min": min(passing5), "bins_with_top5_passing_le_2": sum(p <= 2 for p in passing5),
+                  "bins_with_passing_le_2": sum(p <= 2 for p in passing), "fates": dict(fates)}
+    print(json.dumps({"survivors": out, "max_grasps": cfg.fge.max_grasps}))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--types", nargs="+", default=list(TYPES), choices=list(TYPES))
@@ -124,6 +152,7 @@ def main() -> None:
     ap.add_argument("--no-precheck", action="store_true", help="switch the pre-check off (the old behaviour)")
     ap.add_argument("--max-grasps", type=int, default=None, help="override fge.max_grasps")
     ap.add_argument("--jsonl", type=Path, default=None, help="write one record per attempt here")
+    ap.add_argument("--survivors", action="store_true", help="count the candidates passing the pre-check, no grasps")
     a = ap.parse_args()
     if a.quick:
         a.seeds, a.per_bin = [0], 2
@@ -132,6 +161,9 @@ def main() -> None:
         cfg = cfg.model_copy(update={"loop": cfg.loop.model_copy(update={"precheck": False})})
     if a.max_grasps is not None:
         cfg = cfg.model_copy(update={"fge": cfg.fge.model_copy(update={"max_grasps": a.max_grasps})})
+    if a.survivors:
+        survivors(cfg, a.types, a.seeds)
+        return
     t_start = time.perf_counter()
     by_type: dict[str, dict] = {}
     skips: Counter = Counter()

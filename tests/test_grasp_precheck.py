@@ -21,14 +21,14 @@ FLOOR_Z = -0.20  # base z of the bin floor
 CAM_Z = 0.60  # base z of the camera, looking straight down
 
 
-def _map(height: np.ndarray) -> HeightMap:
-    """A height map seen by a camera straight above (0.3, -0.1) at 1 mm per pixel at the floor."""
+def _map(height: np.ndarray, cam_xy: tuple[float, float] = (0.3, -0.1)) -> HeightMap:
+    """A height map seen by a camera looking straight down from above ``cam_xy``, 1 mm per pixel at the floor."""
     rows, cols = height.shape
     depth_floor = CAM_Z - FLOOR_Z
     f = depth_floor / PX
     ext = np.eye(4)
     ext[:3, :3] = np.diag([1.0, -1.0, -1.0])  # image u = base x, v = base -y, looking down
-    ext[:3, 3] = [0.3, -0.1, CAM_Z]
+    ext[:3, 3] = [*cam_xy, CAM_Z]
     cal = CameraCalibration(f, f, cols / 2, rows / 2, cols, rows, ext)
     return HeightMap(height.astype(np.float32), PX, cal, FLOOR_Z)
 
@@ -90,6 +90,21 @@ def test_fingers_blocked_by_a_cable_under_a_finger():
     # turned 90 deg, the fingers straddle it lengthwise: only the body footprint covers it, and it is lower than that
     turned = Pose(_grasp_pose().position, np.array([0.0, np.sqrt(0.5), np.sqrt(0.5), 0.0]))  # x axis = base y
     assert check_descent(hm, turned).clear
+
+
+def test_an_off_centre_camera_sees_the_pile_where_it_is():
+    # the camera 0.3 m to the side: a point 50 mm up is seen 20 mm further out than on the floor; a 150 mm post
+    # elsewhere makes the map's top far higher than the pile by the hand
+    hm = _map(np.zeros((300, 900)), cam_xy=(0.0, -0.1))
+    _block(hm, -0.30, -0.29, GRASP_Y - 0.01, GRASP_Y + 0.01, 0.150)
+    _block(hm, GRASP_X - 0.050, GRASP_X - 0.040, GRASP_Y - 0.01, GRASP_Y + 0.01, 0.050)  # the camera's side
+    chk = check_descent(hm, _grasp_pose())
+    assert not chk.clear and chk.part == "hand body"
+    assert chk.blocked_above == pytest.approx(0.050 - TIPS - HandVolume().finger_length, abs=1e-6)
+    # just outside the body's footprint (55 mm from the grasp along the closing direction): clear
+    hm2 = _map(np.zeros((300, 900)), cam_xy=(0.0, -0.1))
+    _block(hm2, GRASP_X - 0.065, GRASP_X - 0.057, GRASP_Y - 0.01, GRASP_Y + 0.01, 0.050)
+    assert check_descent(hm2, _grasp_pose()).clear
 
 
 def test_descent_check_needs_a_calibration_and_ignores_holes():

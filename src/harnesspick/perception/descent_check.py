@@ -78,15 +78,21 @@ class DescentCheck:
 
 
 def _pixel_points(hm: HeightMap, centre: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """Base-frame (x, y) of the map's valid pixels within ``radius`` (m) of ``centre`` (x, y), and their base z."""
+    """Base-frame (x, y) of the map's valid pixels within ``radius`` (m) of ``centre`` (x, y), and their base z.
+
+    The window in pixels covers the footprint's projections at the floor and at the map's highest point (a tilted or
+    off-centre camera sees a point at different pixels at different heights), ``radius`` wide at the map's pixel size
+    (that of the top of the pile: the smallest)."""
     cal = hm.calibration
     assert cal is not None
     rows, cols = hm.shape
-    zc = float(hm.floor_z + np.nanmax(hm.height)) if np.isfinite(hm.height).any() else hm.floor_z
-    u0, v0, _ = cal.base_to_pixel(np.array([centre[0], centre[1], zc]))
+    top = float(np.nanmax(hm.height)) if np.isfinite(hm.height).any() else 0.0
     r_px = int(math.ceil(radius / hm.m_per_px)) + 2
-    ua, ub = max(0, int(u0) - r_px), min(cols, int(u0) + r_px + 1)
-    va, vb = max(0, int(v0) - r_px), min(rows, int(v0) + r_px + 1)
+    uvs = [cal.base_to_pixel(np.array([centre[0], centre[1], hm.floor_z + z])) for z in (0.0, max(top, 0.0))]
+    ua = max(0, int(math.floor(min(p[0] for p in uvs))) - r_px)
+    ub = min(cols, int(math.ceil(max(p[0] for p in uvs))) + r_px + 1)
+    va = max(0, int(math.floor(min(p[1] for p in uvs))) - r_px)
+    vb = min(rows, int(math.ceil(max(p[1] for p in uvs))) + r_px + 1)
     if ua >= ub or va >= vb:
         return np.empty((0, 2)), np.empty(0)
     h = hm.height[va:vb, ua:ub].astype(np.float64)
