@@ -56,7 +56,10 @@ poses:
   put_back_height: 0.05
 loop: {regrasp_after_transports: 2, max_transports: 5, max_steps: 40, max_time: 240.0, swing_after_failed_transport: true,
   lift_speed: 0.25, relift_speed: 0.4, transport_speed: 0.4, chest_speed: 0.3, settle: 0.8, fz_window: 0.5, max_grasp_candidates: 5,
-  empty_width: 0.002}
+  empty_width: 0.002, precheck: true, check_descent: true}
+descent:
+  hand: {opening: 0.048, finger_thickness: 0.008, finger_width: 0.025, finger_length: 0.037, body_along: 0.11, body_across: 0.0916}
+  tolerance: 0.002
 fge: {angle_step_deg: 22.5, depth_step: 0.005, depth_levels: null, hand_depth: 0.01, gaussian_sigma: 0.013, nms_distance: 0.026,
-  wall_margin: 0.026, max_grasps: 5, clearance: 0.001, search_resolution: 0.002, score_resolution: 0.004, holes: floor,
+  wall_margin: 0.026, max_grasps: 15, clearance: 0.001, search_resolution: 0.002, score_resolution: 0.004, holes: floor,
   min_score: 0.0}
