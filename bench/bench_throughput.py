@@ -11,7 +11,9 @@ awake trees, contacts per step) and ends with one JSON line:
      "speedup_2_workers": x, ...}
 
 ``attempts_per_cpu_hour`` = attempts / (wall hours x processes) of the 1-worker run, refills included (they run in
-the same process). The physics step is single-threaded, so a core per process is the unit.
+the same process). The physics step is single-threaded, so a core per process is the unit. On a machine shared with
+other work the wall hours overstate the cost: ``attempts_per_cpu_hour_cpu_time`` counts the worker's own CPU time
+instead, and ``load_1min`` (the machine's load average at the end) says how busy it was.
 
     python bench/bench_throughput.py [--seeds 0 1] [--attempts 3] [--n 40] [--method Ours-G] [--no-2-workers]
     python bench/bench_throughput.py --quick          # 5 medium, 2 chains of 1 attempt: a smoke run
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import tempfile
 import time
 from collections import defaultdict
@@ -40,9 +43,10 @@ def run_chain(method: str, n_objects: int, seed: int, attempts: int, out_dir: st
               f"{rec['outcome']})",
               flush=True)
 
+    cpu = time.process_time()
     recs = run_attempts(method, attempts, out, harness="medium", n_objects=n_objects, seed=seed, task="standard",
                         on_record=progress)
-    return {"seed": seed, "wall_s": time.perf_counter() - tic, "records": recs}
+    return {"seed": seed, "wall_s": time.perf_counter() - tic, "cpu_s": time.process_time() - cpu, "records": recs}
 
 
 def run_all(method: str, n_objects: int, seeds: list[int], attempts: int, workers: int) -> tuple[float, list[dict]]:
@@ -120,6 +124,8 @@ def main() -> None:
         "sim_s_per_attempt": round(sum(r["sim_s"] for r in records) / n_att, 1),
         "wall_s_per_attempt": round(sum(r["wall_s"] for r in records) / n_att, 1),
         "refill_wall_s": round(sum(r.get("reload", {}).get("wall_s", 0.0) for r in records), 2),
+        "attempts_per_cpu_hour_cpu_time": round(n_att / (sum(c["cpu_s"] for c in chains) / 3600.0), 2),
+        "load_1min": round(os.getloadavg()[0], 2),
         "wall_1_worker_s": round(wall1, 1),
         "wall_2_workers_s": round(wall2, 1) if wall2 is not None else None,
         "speedup_2_workers": round(wall1 / wall2, 2) if wall2 else None,
