@@ -3,8 +3,9 @@
 Manipulation = the robot grasps a harness as Lift-G does (the first FGE candidate that holds), lifts it out of the
 pile and swings the wrist (J3, J4, J5 at the paper's theta0 = (pi/4, pi/3, pi/3), omega = pi/2 rad/s, n = 2) in a
 settled bin of 40 medium or 8 long harnesses. RTF = simulated seconds / wall seconds over the lift and the swing,
-one core.
-Targets (issue 2): rtf_manip_medium40 >= 1.0, rtf_manip_long8 >= 2.0, settle_s_medium40 <= 60.
+one core. The RTF is printed for reference: its targets (issue 2: >= 1 for 40 medium, >= 2 for 8 long) are retired
+(issue 22) in favour of attempts per CPU-hour (``bench/bench_throughput.py``). Target kept: settle_s_medium40 <= 60
+(the bins issue).
 
     python bench/bench_sim.py [--quick] [--timestep 0.004] [--iterations 20] [--tree-root middle] [--skip-settle]
 """
@@ -36,7 +37,6 @@ _TIMERS = {"step": "mjTIMER_STEP", "collision": "mjTIMER_POS_COLLISION", "constr
 _CFG = PolicyConfig()
 UNSTOPPED = _CFG.model_copy(update={"thresholds": _CFG.thresholds.model_copy(update={"f_max": float("inf")})})
 """The policy's lift, neither stopped by F_stop nor aborted by F_max: the bench measures the physics of any pull."""
-TARGET_RTF = {"medium": 1.0, "long": 2.0}  # issue 2: real-time factor targets while manipulating
 
 
 def _timers(data) -> dict:
@@ -123,13 +123,11 @@ def main() -> None:
             b = r["ms_per_step"]
             print(f"  per physics step: {b['step']:.2f} ms = collision {b['collision']:.2f} + constraint rows "
                   f"{b['constraint_make']:.2f} + solver {b['solver']:.2f} + other {b['other']:.2f} "
-                  f"(ncon {r['ncon']}, nefc {r['nefc']} at the end); the target RTF {TARGET_RTF[name]:g} needs "
-                  f"{args.timestep * 1e3 / TARGET_RTF[name]:.1f} ms")
+                  f"(ncon {r['ncon']}, nefc {r['nefc']} at the end); real time needs {args.timestep * 1e3:.1f} ms")
             out[f"rtf_manip_{name}{n}"] = round(r["rtf"], 3)
-    targets = {"rtf_manip_medium40": TARGET_RTF["medium"], "rtf_manip_long8": TARGET_RTF["long"]}
-    for k, v in targets.items():
+    for k in ("rtf_manip_medium40", "rtf_manip_long8"):
         if k in out:
-            print(f"{k}: {out[k]:.2f} (target >= {v}, ratio {out[k] / v:.2f})")
+            print(f"{k}: {out[k]:.2f} (for reference; throughput is bench_throughput.py's)")
     if "settle_s_medium40" in out:
         s = out["settle_s_medium40"]
         print(f"settle_s_medium40: {s:.1f} s (target <= 60, ratio {s / 60:.2f})")
