@@ -1,21 +1,24 @@
 """Attempts per CPU-hour of the simulated cell: Ours-G, Standard task, 40 medium harnesses (the paper's densest).
 
 Runs chains of Standard-task attempts (one chain per seed, each on the shipped bin of its seed, refilled from the
-shipped pool after a success) twice: one worker process running the chains one after the other, then the same chains
-in a pool of 2 processes at once. The work is the same both times (same bins, same seeds; the simulation is
-deterministic on one machine), so ``speedup_2_workers`` = wall(1 worker) / wall(2 workers). A long attempt (many
-swings, a regrasp) counts as it comes. Prints each attempt, the cost per primitive (simulated s, wall s, awake bodies,
-awake trees, contacts per step) and ends with one JSON line:
+shipped pool after a success) in a pool of 2 worker processes at once (``--workers 1``: one after the other). A long
+attempt (many swings, a regrasp) counts as it comes. ``speedup_2_workers`` = wall(1 worker) / wall(2 workers), with
+``--sequential`` only: the same chains run again in 1 worker (the simulation is deterministic on one machine, so the
+work is the same). Without it the figure is null: the chains' own times in a 2-worker run include the contention
+between them, so they do not tell what one worker alone would take. Prints each attempt, the cost per primitive
+(simulated s, wall s, awake trees and those held awake by the robot's island, awake bodies, contacts per step) and ends
+with one JSON line:
 
     {"attempts": n, "attempts_per_cpu_hour": a, "sim_s_per_attempt": s, "wall_s_per_attempt": w,
      "speedup_2_workers": x, ...}
 
-``attempts_per_cpu_hour`` = attempts / (wall hours x processes) of the 1-worker run, refills included (they run in
-the same process). The physics step is single-threaded, so a core per process is the unit. On a machine shared with
+``attempts_per_cpu_hour`` = attempts / (wall hours x worker processes), refills included (they run in the same
+process). The physics step is single-threaded, so a core per process is the unit. On a machine shared with
 other work the wall hours overstate the cost: ``attempts_per_cpu_hour_cpu_time`` counts the worker's own CPU time
 instead, and ``load_1min`` (the machine's load average at the end) says how busy it was.
 
-    python bench/bench_throughput.py [--seeds 0 1] [--attempts 3] [--n 40] [--method Ours-G] [--no-2-workers]
+    python bench/bench_throughput.py [--seeds 0 1] [--attempts 3] [--n 40] [--method Ours-G] [--workers 1|2]
+                                     [--sequential]
     python bench/bench_throughput.py --quick          # 5 medium, 2 chains of 1 attempt: a smoke run
 """
 
@@ -89,12 +92,15 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=40, help="medium harnesses in the bin")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="one Standard-task chain per seed")
     ap.add_argument("--attempts", type=int, default=3, help="attempts per chain")
-    ap.add_argument("--no-2-workers", action="store_true", help="skip the 2-worker run (no speedup figure)")
+    ap.add_argument("--workers", type=int, choices=(1, 2), default=2,
+                    help="processes running the chains (2: the chains at once, the figures below from that run)")
+    ap.add_argument("--sequential", action="store_true",
+                    help="also run the chains in 1 worker, for a measured (not estimated) speedup_2_workers")
     ap.add_argument("--quick", action="store_true", help="5 harnesses, 1 attempt per chain: a smoke run")
     a = ap.parse_args()
     if a.quick:
         a.n, a.attempts = 5, 1
-    wall1, chains = run_all(a.method, a.n, a.seeds, a.attempts, 1)
+    wall, chains = run_all(a.method, a.n, a.seeds, a.attempts, a.workers)
     records = [r for c in chains for r in c["records"]]
     for c in chains:
         for r in c["records"]:
@@ -112,23 +118,28 @@ def main() -> None:
         print(f"{name:<18}{t['calls']:>6}{t['sim_s']:>8}{t['wall_s']:>8}{t['step_wall_s']:>8}{t['awake_trees']:>7}"
               f"{t['held_awake_trees']:>6}{t['awake_bodies']:>8}{t['contacts']:>9}")
     n_att = len(records)
-    wall2 = None
-    if not a.no_2_workers:
-        wall2, chains2 = run_all(a.method, a.n, a.seeds, a.attempts, 2)
-        same = [r["outcome"] for c in chains2 for r in c["records"]] == [r["outcome"] for r in records]
-        print(f"1 worker {wall1:.0f} s, 2 workers {wall2:.0f} s (same outcomes: {same})")
+    cpu = sum(c["cpu_s"] for c in chains)
+    speedup: float | None = None
+    how = "not measured (run with --sequential and 2 workers)"
+    if a.sequential and a.workers == 2:
+        wall1, chains1 = run_all(a.method, a.n, a.seeds, a.attempts, 1)
+        same = [r["outcome"] for c in chains1 for r in c["records"]] == [r["outcome"] for r in records]
+        speedup = wall1 / wall
+        how = f"measured: 1 worker {wall1:.0f} s / 2 workers {wall:.0f} s (same outcomes: {same})"
+    print(f"speedup_2_workers {speedup if speedup is None else round(speedup, 2)}: {how}")
     print(json.dumps({
         "attempts": n_att, "method": a.method, "n_objects": a.n, "seeds": a.seeds, "attempts_per_chain": a.attempts,
+        "workers": a.workers,
         "delivered": sum(bool(r["truth"] and r["truth"]["success"]) for r in records),
-        "attempts_per_cpu_hour": round(n_att / (wall1 / 3600.0), 2),
+        "attempts_per_cpu_hour": round(n_att / (wall * a.workers / 3600.0), 2),
         "sim_s_per_attempt": round(sum(r["sim_s"] for r in records) / n_att, 1),
         "wall_s_per_attempt": round(sum(r["wall_s"] for r in records) / n_att, 1),
         "refill_wall_s": round(sum(r.get("reload", {}).get("wall_s", 0.0) for r in records), 2),
-        "attempts_per_cpu_hour_cpu_time": round(n_att / (sum(c["cpu_s"] for c in chains) / 3600.0), 2),
+        "attempts_per_cpu_hour_cpu_time": round(n_att / (cpu / 3600.0), 2),
         "load_1min": round(os.getloadavg()[0], 2),
-        "wall_1_worker_s": round(wall1, 1),
-        "wall_2_workers_s": round(wall2, 1) if wall2 is not None else None,
-        "speedup_2_workers": round(wall1 / wall2, 2) if wall2 else None,
+        "wall_s": round(wall, 1),
+        "speedup_2_workers": round(speedup, 2) if speedup is not None else None,
+        "speedup_how": how,
         "phases": table,
     }))
 
