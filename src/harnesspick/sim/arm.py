@@ -147,7 +147,7 @@ class SimArm(_JointMover):
         for k in range(1, n + 1):
             u = k / n
             iters = c.ik_max_iter * (3 if k == n else 1)
-            q, ep, er = self.ik.solve(p0 + u * (p1 - p0), slerp([u])[0], iters, stall=k < n)
+            q, ep, er = self.ik.solve(p0 + u * (p1 - p0), slerp([u])[0], iters)
             waypoints.append(q)
         return waypoints, ep, er
 

@@ -37,12 +37,6 @@ def _self_collision_limit(model: mujoco.MjModel, side: ArmSide, clearance: float
     )
 
 
-_STALL_POS = 1e-6
-"""An IK step that brings the TCP less than this closer (m) -- and the orientation less than ``_STALL_ROT`` (rad) --
-ends the iteration: the target is held off by a limit."""
-_STALL_ROT = 1e-5
-
-
 class _ArmIK:
     """mink differential IK of one arm's TCP on the robot-only model (all other joints frozen)."""
 
@@ -77,29 +71,20 @@ class _ArmIK:
         r = self.waist_rot * rot
         return mink.SE3.from_rotation_and_translation(mink.SO3(as_wxyz(r, w_positive=True)), p)
 
-    def solve(
-        self, pos: np.ndarray, rot: Rotation, max_iter: int, stall: bool = False
-    ) -> tuple[np.ndarray, float, float]:
+    def solve(self, pos: np.ndarray, rot: Rotation, max_iter: int) -> tuple[np.ndarray, float, float]:
         """Iterate from the current configuration toward the target; returns arm q, position and angle errors.
 
-        Stops at the tolerances, after ``max_iter`` steps, or, with ``stall`` (the intermediate waypoints of a
-        line, never a move's final pose, which decides whether it is reachable), when a step no longer gets closer
-        (by less than ``_STALL_POS`` and ``_STALL_ROT``): where the self-collision limit holds the hand off the
-        target (a Cartesian line passing near the arm) the error stalls within ~5 steps, and the remaining steps of
-        ``max_iter`` had moved the TCP by less than a micrometre each at about 1 ms each (measured: 60-step solves
-        on half the waypoints of a lift, 85 % of a move's IK time).
+        Every iteration up to ``max_iter`` runs while the error is above the tolerances, also where the self-collision
+        limit holds the hand off the target and the error has stalled: the remaining iterations still move the arm
+        along the limit, and stopping them early (tried: at < 1 um of gain per iteration, 13x fewer iterations) gave
+        other waypoints, a transport path with a wrist flip 4x slower, and a lone harness not delivered.
         """
         self.task.set_target(self.to_world(pos, rot))
         c = self.ctrl
-        prev = (np.inf, np.inf)
         for _ in range(max_iter):
             e = self.task.compute_error(self.conf)
-            ep, er = float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
-            if ep < c.ik_pos_tol and er < c.ik_rot_tol:
+            if np.linalg.norm(e[:3]) < c.ik_pos_tol and np.linalg.norm(e[3:]) < c.ik_rot_tol:
                 break
-            if stall and prev[0] - ep < _STALL_POS and prev[1] - er < _STALL_ROT:
-                break
-            prev = (ep, er)
             v = mink.solve_ik(
                 self.conf, [self.task], 1.0, "daqp", damping=1e-6, limits=self.limits, constraints=self.constraints
             )
