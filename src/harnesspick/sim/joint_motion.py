@@ -45,7 +45,6 @@ class _Path:
         if self.linear:
             self.knots = np.array([0.0, 1.0])
             self.d = self.q[1] - self.q[0]
-            self.d1 = np.abs(self.d)
         else:
             step = np.linalg.norm(np.diff(self.q, axis=0), axis=1)
             share = np.maximum(step / max(float(step.sum()), 1e-12), 1.0 / (n - 1))
@@ -53,8 +52,6 @@ class _Path:
             self.knots = np.concatenate([[0.0], np.cumsum(share)])
             self.knots[-1] = 1.0
             self.spline = CubicSpline(self.knots, self.q, axis=0, bc_type="natural")
-            ss = np.linspace(0.0, 1.0, max(200, 8 * n))
-            self.d1 = np.abs(self.spline(ss, 1)).max(axis=0)
 
     def __call__(self, s: float) -> tuple[np.ndarray, np.ndarray]:
         """Position and derivative dq/ds at s."""
@@ -213,7 +210,7 @@ def _plan_time_law(
     """Fastest s(t) meeting |q'| ds/dt <= v and |q'' (ds/dt)^2 + q' d2s/dt2| <= a per joint (and per ``extra``
     quantity: length, v_limit, a_limit, linear in the waypoint index), smoothed over ``tau``. None for a path that
     does not move."""
-    found = _toppra_grid(path, vmax, amax, [e for e in extra if e[0] > _STILL])
+    found = _toppra_grid(path, vmax, amax, extra)  # it drops what does not move, extras included
     if found is None:
         return None
     return _TimeLaw(*found, tau=tau)
