@@ -153,7 +153,7 @@ def test_linked_rings_posed_in_mujoco_through_the_harness_builder_are_measured_l
     assert me.load_on is not None and (me.load_on == 0).all()  # nothing rests on anything
 
 
-def test_an_interlocked_ring_bin_starts_clear_settles_in_the_bin_and_stays_linked(tmp_path):
+def test_an_interlocked_ring_bin_starts_clear_settles_in_the_bin_and_stays_linked(tmp_path, monkeypatch):
     from harnesspick.sim.harness import get_harness_spec
     from harnesspick.sim.interlocked_fill import InterlockConfig, interlocked_bin
 
@@ -176,3 +176,13 @@ def test_an_interlocked_ring_bin_starts_clear_settles_in_the_bin_and_stays_linke
     me = measure_sim(cell.sim.model, cell.sim.data, 4)
     assert np.triu(me.linked(), 1).sum() >= 1  # threaded rings are still linked after falling and settling
     cell.close()
+    # the Standard task's reload builds a new bin of the same recipe for the cell's harnesses (their rest shapes)
+    from harnesspick.sim.bin_filling import reload_bin
+    from harnesspick.sim.interlocked_fill import recipe
+
+    monkeypatch.setenv("HARNESSPICK_CACHE", str(tmp_path))
+    re = reload_bin(sb, 7, cfg=FillConfig(interlock=cfg))
+    assert re.stats["recipe"] == recipe(cfg) and re.stats["reload_seed"] == 7
+    assert re.rest_seed == sb.rest_seed == 0 and re.seed == sb.seed
+    assert not all(np.array_equal(re.qpos[k], sb.qpos[k]) for k in sb.qpos)  # a new pile, not the old one
+    assert SimCell(re).truth.locations() == ["main_bin"] * 4

@@ -491,7 +491,8 @@ def reload_bin(
     ``current`` holds the harness joint positions as an attempt left them. ``cfg.reload_mode``:
 
     * ``repour`` (default): the same N harnesses are poured, shaken and settled anew by the filling procedure, from
-      ``seed``: a thorough shuffle, new tangles;
+      ``seed``: a thorough shuffle, new tangles (with ``cfg.interlock``: the interlocked bin of ``seed`` is built, or
+      taken from the cache);
     * ``return``: every harness not lying wholly inside the main bin (delivered, thrown out, on the rim, still held) is
       poured in again on top of the pile, which is then stirred by hand for ``cfg.reload_stir_duration`` s, shaken and
       settled; the harnesses already inside keep their tangles.
@@ -501,6 +502,14 @@ def reload_bin(
     """
     layout = layout or CellLayout()
     cfg = cfg or FillConfig()
+    if cfg.interlock is not None and cfg.reload_mode == "repour":  # the same recipe as the first bin: built anew
+        from harnesspick.sim.interlocked_fill import interlocked_bin
+
+        sb = interlocked_bin(current.harness, current.n, seed, layout, cfg.interlock, rest_seed=current.rest_seed)
+        sb.seed = current.seed
+        sb.stats = dict(sb.stats, poured_again=list(range(current.n)), reload_mode=cfg.reload_mode,
+                        reload_seed=seed)
+        return sb
     keep = None
     if cfg.reload_mode == "return":
         cfg = cfg.model_copy(update={"stir_duration": cfg.reload_stir_duration})

@@ -47,7 +47,7 @@ from harnesspick.sim.layout import CellLayout, set_drop_walls
 if TYPE_CHECKING:
     from harnesspick.sim.bin_filling import SettledBin
 
-INTERLOCK_VERSION = 1
+INTERLOCK_VERSION = 2  # 2: at rest by the mass-weighted rms speed (1: every body under settle_speed)
 
 
 class InterlockConfig(BaseModel):
@@ -66,7 +66,10 @@ class InterlockConfig(BaseModel):
     wobble: float = Field(0.015, ge=0.0, description="rings: out-of-plane wave amplitude (m)")
     clearance: float = Field(0.014, gt=0.0, description="least distance between trunk centre lines at placement (m)")
     wall_margin: float = Field(0.02, ge=0.0, description="centre lines keep this far inside the walls (m)")
-    settle_speed: float = Field(0.01, gt=0.0)
+    settle_speed: float = Field(0.01, gt=0.0, description="m/s: the pile is at rest when its mass-weighted rms"
+                                " speed stays under this (and every body under settle_peak_factor times it)")
+    settle_peak_factor: float = Field(5.0, ge=1.0, description="the fastest body's speed allowed at rest, as a"
+                                      " multiple of settle_speed")
     settle_window: float = Field(0.25, gt=0.0)
     fall_time: float = Field(1.5, gt=0.0, description="s of falling with the drop walls up")
     settle_timeout: float = Field(8.0, gt=0.0, description="s of settling without the medium before the bin is"
@@ -497,14 +500,21 @@ def _build_once(layout: CellLayout, harness: HarnessSpec, n: int, seed: int, res
     ids_all = np.concatenate([harness_body_ids(model, i) for i in range(n)])
     mujoco.mj_forward(model, data)
 
+    mass = model.body_mass[ids_all]
+
     def settle(speed: float, timeout: float) -> tuple[bool, float, float]:
+        """At rest: the pile's mass-weighted rms speed under ``speed`` and no body faster than
+        ``cfg.settle_peak_factor`` times it, for ``cfg.settle_window`` s. (A single light branch link buzzing at a
+        few cm/s against a neighbour holds no energy; the state is saved as positions, so it starts at rest.)"""
         window = max(5, round(cfg.settle_window / cfg.timestep))
         t, quiet, vmax = 0.0, 0, float("inf")
         while t < timeout:
             sim.step(window // 5)
             t += (window // 5) * cfg.timestep
-            vmax = float(body_speeds(model, data, ids_all).max())
-            quiet = quiet + 1 if vmax < speed else 0
+            v = body_speeds(model, data, ids_all)
+            vmax = float(v.max())
+            v_rms = float(np.sqrt((mass * v * v).sum() / mass.sum()))
+            quiet = quiet + 1 if v_rms < speed and vmax < cfg.settle_peak_factor * speed else 0
             if quiet >= 5:
                 return True, t, vmax
         return False, t, vmax
@@ -555,25 +565,31 @@ def recipe(cfg: InterlockConfig) -> str:
     return f"interlocked-{cfg.design}-v{INTERLOCK_VERSION}"
 
 
-def interlock_scene_key(harness: HarnessSpec, n: int, seed: int, layout: CellLayout, cfg: InterlockConfig) -> str:
-    """The cache key of an interlocked bin: its recipe (design and version), harness, count, seed, bin, settings."""
+def interlock_scene_key(harness: HarnessSpec, n: int, seed: int, layout: CellLayout, cfg: InterlockConfig,
+                        rest_seed: int | None = None) -> str:
+    """The cache key of an interlocked bin: its recipe (design and version), harness, count, seed, bin, settings,
+    and the rest shapes' seed where it is not ``seed`` (a Standard task's reload keeps the cell's harnesses)."""
     from harnesspick.sim.bin_store import scene_key
 
-    return scene_key(recipe(cfg), harness.digest(), n, seed, layout.main_bin.model_dump(mode="json"),
-                     cfg.model_dump(mode="json"))
+    settings = cfg.model_dump(mode="json")
+    if rest_seed is not None and rest_seed != seed:
+        settings["rest_seed"] = rest_seed
+    return scene_key(recipe(cfg), harness.digest(), n, seed, layout.main_bin.model_dump(mode="json"), settings)
 
 
 def interlocked_bin(harness: HarnessSpec, n: int, seed: int, layout: CellLayout | None = None,
                     cfg: InterlockConfig | None = None, cache_dir: str | Path | None = None,
-                    rebuild: bool = False) -> SettledBin:
-    """A settled interlocked bin (cached like poured bins, under its own recipe's key; ``rebuild`` builds anew)."""
+                    rebuild: bool = False, rest_seed: int | None = None) -> SettledBin:
+    """A settled interlocked bin (cached like poured bins, under its own recipe's key; ``rebuild`` builds anew).
+    ``rest_seed``: the seed of the harnesses' rest shapes (default ``seed``; a reload passes the cell's)."""
     from harnesspick.sim.bin_filling import BinFillError
     from harnesspick.sim.bin_store import bin_file_name, read_bin_file, write_bin_file
     from harnesspick.sim.bin_store import cache_dir as bin_cache_dir
 
     layout = layout or CellLayout()
     cfg = cfg or InterlockConfig()
-    key = interlock_scene_key(harness, n, seed, layout, cfg)
+    rest = seed if rest_seed is None else rest_seed
+    key = interlock_scene_key(harness, n, seed, layout, cfg, rest)
     path = bin_cache_dir(cache_dir) / bin_file_name(harness.name, n, seed, key)
     if path.exists() and not rebuild:
         from harnesspick.sim.bin_filling import SettledBin
@@ -585,13 +601,13 @@ def interlocked_bin(harness: HarnessSpec, n: int, seed: int, layout: CellLayout 
     for attempt in range(cfg.max_retries + 1):
         sub = int(np.random.SeedSequence([seed, attempt, 21]).generate_state(1)[0])
         try:
-            sb = _build_once(layout, harness, n, sub, rest_seed=seed, cfg=cfg)
+            sb = _build_once(layout, harness, n, sub, rest_seed=rest, cfg=cfg)
         except (_Rejected, SimulationDiverged) as e:
             reasons.append(f"attempt {attempt}: {e}")
             continue
         sb.seed = seed
         sb.stats.update({"attempts": attempt + 1, "rejections": reasons, "source": "built", "recipe": recipe(cfg)})
-        meta = {"n": n, "seed": seed, "rest_seed": seed, "harness": harness.name, "harness_digest": harness.digest(),
+        meta = {"n": n, "seed": seed, "rest_seed": rest, "harness": harness.name, "harness_digest": harness.digest(),
                 "recipe": recipe(cfg), "interlock": cfg.model_dump(mode="json"), "key": key,
                 "stats": {k: v for k, v in sb.stats.items() if k != "source"}}
         write_bin_file(path, meta, sb.qpos)

@@ -1,0 +1,299 @@
+"""The bins' fit and check figures (issue 21) from one command: the paper's tasks run through the simulated robot.
+
+Fit set (the only figures a bin recipe's entanglement parameters may be chosen on; paper, Table I):
+
+* ``liftg_success_medium15``: Lift-G, Emptying task, 15 medium (paper 15/28 = 53.6 %), one emptying run per seed;
+* ``liftg_success_medium25``: Lift-G, Standard task, 25 medium (paper 7/30 = 23.3 %), one chain per seed.
+
+Check set (never used to choose them):
+
+* ``circlea_success_medium15`` (Emptying, paper 15/18), ``circlea_success_medium25`` (Standard, 22/30),
+  ``circlea_success_long8`` (Emptying and Standard pooled, 8 long, 0/20 each) -- Circle-A with the ranker the
+  method loads by default (the stand-in until the learned one lands; the JSON says which);
+* the wrist force of every lift in those runs (raw Fz after tare, within the lift primitive: its peak and its time
+  above 3 N) beside the 13 real lifts in ``../shared/data/real/force/`` (each stopped near 2 N by the original code:
+  the lift phase as ``bench/bench_stop_rule.py`` defines it);
+* FGE's collision-free candidates (``max_grasps`` 50) on each bin's first simulated view, beside the real maps
+  ``../shared/data/real/depth/harness_bin_*.png``.
+
+Plus ``entangled_neighbours_medium25``: the harnesses each harness is linked or hooked with (mean over the 25-medium
+bins the fit ran on, ``sim/entanglement.py``).
+
+The recipe is the cell's: ``--cell FILE`` (a ``CellConfig`` YAML, e.g. ``fill: {interlock: {...}}``), else the
+default bins. Every unit (an emptying run, a Standard chain) is one process of a pool of ``--jobs``; its records go
+to ``--out`` (``<row>-seed<k>/attempts.jsonl``) as each attempt finishes, so rerunning the same command resumes.
+Prints a line per finished attempt, a table, and ends with one JSON line of the figures:
+
+    python bench/bench_bins.py [--cell recipe.yaml] [--rows fit|check|all|ROW...] [--seeds 0 1] [--attempts 12]
+                               [--jobs 2] [--out runs/bench_bins]
+    python bench/bench_bins.py --quick     # 5 medium / 3 long, 1 seed, 2 attempts per Standard chain: a smoke run
+
+Defaults: Standard chains of 12 attempts on seeds 0 and 1 (24 attempts per Standard row), Emptying runs on seeds
+0, 1 and 2 (15 medium: about 30-45 attempts; 8 long: capped at 2 x 8 attempts each).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from harnesspick.experiments.runner import run_attempts
+from harnesspick.experiments.summary import summarize
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO / ".." / "shared" / "data" / "real"
+F_HIGH = 3.0
+"""N; the force check's "time above" level (the paper's F_stop)."""
+
+
+@dataclass(frozen=True)
+class Row:
+    """One of the paper's Table I cells: a method on a task with a bin size, and the paper's count."""
+
+    key: str
+    method: str
+    task: str
+    harness: str
+    n: int
+    paper_k: int
+    paper_n: int
+    role: str  # "fit" or "check"
+
+
+ROWS = (
+    Row("liftg_success_medium15", "Lift-G", "emptying", "medium", 15, 15, 28, "fit"),
+    Row("liftg_success_medium25", "Lift-G", "standard", "medium", 25, 7, 30, "fit"),
+    Row("circlea_success_medium15", "Circle-A", "emptying", "medium", 15, 15, 18, "check"),
+    Row("circlea_success_medium25", "Circle-A", "standard", "medium", 25, 22, 30, "check"),
+    Row("circlea_success_long8_emptying", "Circle-A", "emptying", "long", 8, 0, 20, "check"),
+    Row("circlea_success_long8_standard", "Circle-A", "standard", "long", 8, 0, 20, "check"),
+)
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> list[float]:
+    """The 95 % Wilson score interval of k successes in n."""
+    if n == 0:
+        return [float("nan"), float("nan")]
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return [round(float(c - h), 3), round(float(c + h), 3)]
+
+
+def run_unit(row: Row, seed: int, attempts: int, out_dir: str, cell_file: str | None) -> dict:
+    """One emptying run or Standard chain in this process (resumes from its records)."""
+    from harnesspick.sim.cell import CellConfig
+
+    cell_cfg = CellConfig.from_file(cell_file) if cell_file else None
+    out = Path(out_dir) / f"{row.key}-seed{seed}" / "attempts.jsonl"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tic, cpu = time.perf_counter(), time.process_time()
+
+    def progress(rec: dict, res: object) -> None:
+        if res is None:
+            return  # read back on resume
+        t = rec["truth"] or {}
+        print(f"  {row.key} seed {seed} attempt {rec['attempt']}: "
+              f"{'delivered' if t.get('success') else 'failed (' + str(t.get('failure_mode')) + ')'}"
+              f" [{time.perf_counter() - tic:.0f} s]", flush=True)
+
+    recs = run_attempts(row.method, attempts, out, harness=row.harness, n_objects=row.n, seed=seed, task=row.task,
+                        on_record=progress, cell_cfg=cell_cfg)
+    return {"row": row.key, "seed": seed, "records": recs, "wall_s": time.perf_counter() - tic,
+            "cpu_s": time.process_time() - cpu}
+
+
+def lift_forces(records: list[dict]) -> list[dict]:
+    """Per lift primitive (the first of each attempt): peak tared Fz (N) and time (s) above ``F_HIGH``."""
+    out = []
+    for r in records:
+        lift = next((p for p in r["primitives"] if p["name"] == "lift" and p.get("t_span")), None)
+        if lift is None or not r.get("force"):
+            continue
+        f = np.asarray(r["force"], float)
+        t0, t1 = lift["t_span"]
+        sel = f[(f[:, 0] >= t0) & (f[:, 0] <= t1)]
+        if len(sel) < 2:
+            continue
+        dt = np.diff(sel[:, 0])
+        out.append({"peak_fz": float(sel[:, 3].max()),
+                    "above_s": float(dt[sel[1:, 3] > F_HIGH].sum())})
+    return out
+
+
+def real_lift_forces() -> list[dict] | None:
+    """The same two figures over the real recordings' lift phases, or None where ``../shared`` is absent."""
+    folder = SHARED / "force"
+    if not folder.is_dir():
+        return None
+    sys.path.insert(0, str(Path(__file__).parent))
+    from bench_stop_rule import _robot_zeroed_fz, real_table  # the lift phase as defined there
+
+    from harnesspick.signals.recordings import load_recordings, recording_files
+
+    rows = {r["stream"]: r for r in real_table(folder, F_HIGH)}
+    out = []
+    for path in recording_files(folder):
+        for rec in load_recordings(path):
+            fz, _ = _robot_zeroed_fz(rec)
+            t = rec.t
+            sel = t <= rows[rec.name]["lift_end_s"]
+            tt, ff = t[sel], fz[sel]
+            out.append({"peak_fz": float(ff.max()), "above_s": float(np.diff(tt)[ff[1:] > F_HIGH].sum())})
+    return out
+
+
+def fge_counts_sim(row: Row, seeds: list[int], cell_file: str | None) -> list[int]:
+    """FGE's collision-free candidates (max_grasps 50) on the first simulated view of each seed's bin."""
+    from harnesspick.policy.config import PolicyConfig
+    from harnesspick.policy.methods import detect_candidates
+    from harnesspick.sim.cell import CellConfig, SimCell
+
+    counts = []
+    for s in seeds:
+        cell = SimCell.create(row.harness, n=row.n, seed=s, cfg=CellConfig.from_file(cell_file) if cell_file else None)
+        try:
+            _, grasps = detect_candidates(cell.camera, PolicyConfig(), max_grasps=50)
+            counts.append(len(grasps))
+        finally:
+            cell.close()
+    return counts
+
+
+def fge_counts_real() -> list[int] | None:
+    """The same count on the real harness maps (the original cell's hand and scale), or None without them."""
+    folder = SHARED / "depth"
+    files = sorted(folder.glob("harness_bin_*.png")) if folder.is_dir() else []
+    if not files:
+        return None
+    from harnesspick.perception.depth_image import load_depth_image
+    from harnesspick.perception.fge import FGEConfig, HandModel, detect_grasps
+
+    return [len(detect_grasps(load_depth_image(f), FGEConfig(max_grasps=50), HandModel())) for f in files]
+
+
+def entangled_neighbours(n: int, seeds: list[int], cell_file: str | None) -> float:
+    """Harnesses each harness is linked or hooked with, mean over the bins of ``seeds`` (ground truth)."""
+    from harnesspick.sim.cell import CellConfig, SimCell
+    from harnesspick.sim.entanglement import measure_sim
+
+    vals = []
+    for s in seeds:
+        cell = SimCell.create("medium", n=n, seed=s, cfg=CellConfig.from_file(cell_file) if cell_file else None)
+        try:
+            vals.append(float(measure_sim(cell.sim.model, cell.sim.data, cell.n, loads=False)
+                              .summary()["entangled_neighbours_mean"]))
+        finally:
+            cell.close()
+    return float(np.mean(vals))
+
+
+def _stats(xs: list[float]) -> dict:
+    a = np.asarray(xs, float)
+    if a.size == 0:
+        return {"count": 0}
+    return {"count": int(a.size), "median": round(float(np.median(a)), 2), "p10": round(float(np.percentile(a, 10)), 2),
+            "p90": round(float(np.percentile(a, 90)), 2), "mean": round(float(a.mean()), 2)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--cell", default=None, help="CellConfig YAML of the recipe (fill: {interlock: ...})")
+    ap.add_argument("--rows", nargs="+", default=["all"], help="fit, check, all, or row keys")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="Standard chains, one per seed")
+    ap.add_argument("--emptying-seeds", type=int, nargs="+", default=[0, 1, 2], help="Emptying runs, one per seed")
+    ap.add_argument("--attempts", type=int, default=12, help="attempts per Standard chain")
+    ap.add_argument("--emptying-cap", type=int, default=None, help="attempts per Emptying run at most (default 2 x n)")
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes")
+    ap.add_argument("--out", default="runs/bench_bins", help="records folder (rerun to resume)")
+    ap.add_argument("--quick", action="store_true", help="smoke run: small bins, 1 seed, 2 attempts")
+    a = ap.parse_args()
+    rows = list(ROWS)
+    if a.quick:
+        rows = [Row(r.key, r.method, r.task, r.harness, 5 if r.harness == "medium" else 3, r.paper_k, r.paper_n,
+                    r.role) for r in ROWS]
+        a.seeds, a.emptying_seeds, a.attempts, a.emptying_cap = [0], [0], 2, 2
+    wanted = set(a.rows)
+    rows = [r for r in rows if "all" in wanted or r.role in wanted or r.key in wanted]
+    if not rows:
+        ap.error(f"no rows match {a.rows}; rows: fit, check, all, {', '.join(r.key for r in ROWS)}")
+    units = [(r, s, a.attempts if r.task == "standard" else (a.emptying_cap or 2 * r.n))
+             for r in rows for s in (a.seeds if r.task == "standard" else a.emptying_seeds)]
+    print(f"{len(units)} units ({len(rows)} rows) in {a.jobs} processes; records in {a.out}", flush=True)
+    tic = time.perf_counter()
+    done: list[dict] = []
+    with ProcessPoolExecutor(a.jobs) as pool:
+        futures = [pool.submit(run_unit, r, s, k, a.out, a.cell) for r, s, k in units]
+        for f in as_completed(futures):
+            u = f.result()
+            done.append(u)
+            print(f"[{len(done)}/{len(units)}] {u['row']} seed {u['seed']}: {len(u['records'])} attempts,"
+                  f" {u['wall_s']:.0f} s", flush=True)
+    wall = time.perf_counter() - tic
+    figures: dict[str, object] = {}
+    table = []
+    sim_forces = []
+    for r in rows:
+        recs = [x for u in done if u["row"] == r.key for x in u["records"]]
+        s = summarize(recs)
+        k, n = s["successes"], s["attempts"]
+        figures[r.key] = round(k / n, 3) if n else None
+        delivered_nothing = sum(1 for x in recs if x["truth"] and not x["truth"]["success"]
+                                and x["truth"]["n_goal"] == 0)
+        table.append({"row": r.key, "role": r.role, "method": r.method, "task": r.task, "bins": f"{r.n} {r.harness}",
+                      "successes": k, "attempts": n, "rate": figures[r.key], "ci95": wilson(k, n),
+                      "paper": f"{r.paper_k}/{r.paper_n}", "paper_rate": round(r.paper_k / r.paper_n, 3),
+                      "paper_ci95": wilson(r.paper_k, r.paper_n), "failures_delivering_nothing": delivered_nothing,
+                      "failure_modes": s["failure_modes"]})
+        if r.role == "check":
+            sim_forces += lift_forces(recs)
+    longs = [t for t in table if t["row"].startswith("circlea_success_long8")]
+    if longs:
+        k = sum(t["successes"] for t in longs)
+        n = sum(t["attempts"] for t in longs)
+        figures["circlea_success_long8"] = round(k / n, 3) if n else None
+    print(f"\n{'row':34s} {'role':5s} {'cell':>9s} {'95 % CI':>13s} {'paper':>7s} {'paper CI':>13s}  nothing delivered")
+    for t in table:
+        ci, pci = t["ci95"], t["paper_ci95"]
+        print(f"{t['row']:34s} {t['role']:5s} {t['successes']:>3d}/{t['attempts']:<3d}   {ci[0]:.2f}-{ci[1]:.2f}"
+              f" {t['paper']:>7s}   {pci[0]:.2f}-{pci[1]:.2f}  {t['failures_delivering_nothing']}"
+              f" of {t['attempts'] - t['successes']} failures")
+    med = "medium" if not a.quick else "medium (quick: 5)"
+    n25 = 5 if a.quick else 25
+    if any(r.n == n25 and r.harness == "medium" and r.role == "fit" for r in rows):
+        figures["entangled_neighbours_medium25"] = round(entangled_neighbours(n25, a.seeds, a.cell), 2)
+    extra: dict[str, object] = {}
+    if any(r.role == "check" for r in rows):
+        real = real_lift_forces()
+        extra["lift_force_sim"] = {"peak_fz": _stats([f["peak_fz"] for f in sim_forces]),
+                                   "above_3N_s": _stats([f["above_s"] for f in sim_forces])}
+        extra["lift_force_real"] = None if real is None else {
+            "peak_fz": _stats([f["peak_fz"] for f in real]), "above_3N_s": _stats([f["above_s"] for f in real])}
+        r25 = next((r for r in rows if r.n == n25 and r.harness == "medium"), None)
+        if r25 is not None:
+            extra["fge_candidates_sim_medium25"] = _stats([float(c) for c in fge_counts_sim(r25, a.seeds, a.cell)])
+        real_counts = fge_counts_real()
+        extra["fge_candidates_real"] = None if real_counts is None else _stats([float(c) for c in real_counts])
+        print(f"lift force (peak Fz, N; time above {F_HIGH:.0f} N, s): sim {extra['lift_force_sim']}; real"
+              f" {extra['lift_force_real']}")
+        print(f"FGE candidates (max 50): sim {extra.get('fge_candidates_sim_medium25')}; real"
+              f" {extra['fge_candidates_real']}")
+    cpu = sum(u["cpu_s"] for u in done)
+    print(json.dumps({**figures, "recipe": a.cell or "default", "bins": med, "seeds": a.seeds,
+                      "emptying_seeds": a.emptying_seeds, "attempts_per_chain": a.attempts,
+                      "rows": table, **extra, "ranker": "the method's default (FGEOrderStandInRanker until the"
+                      " learned ranker lands)", "wall_s": round(wall, 1), "cpu_s": round(cpu, 1), "jobs": a.jobs,
+                      "load_1min": round(os.getloadavg()[0], 2)}))
+
+
+if __name__ == "__main__":
+    main()
