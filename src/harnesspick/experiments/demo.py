@@ -78,7 +78,7 @@ def pick_and_lift(cell, out_dir: str | Path, f_stop: float | None = None, cfg: P
     """One grasp-and-lift on ``cell`` (a :class:`harnesspick.sim.cell.SimCell`) as the closed loop does them (the
     policy config's grasp and lift, default ``PolicyConfig()``; ``f_stop`` overrides its initial F_stop, N), outputs
     written to ``out_dir``."""
-    from harnesspick.experiments.force_plot import save_force_plot
+    from harnesspick.experiments.force_plot import PhaseSpan, save_force_plot
     from harnesspick.policy.closed_loop import lift_to_pose
 
     cfg = cfg or PolicyConfig()
@@ -90,19 +90,23 @@ def pick_and_lift(cell, out_dir: str | Path, f_stop: float | None = None, cfg: P
     out.mkdir(parents=True, exist_ok=True)
     coms0 = cell.truth.coms()
     g, glog = grasp_first_fge(cell, cfg, hand, out / "grasps.png")
+    t_grasped = cell.sim.time
     arm = cell.robot.right
     ft = cell.wrist_ft  # gravity-compensated: the lift tilts the hand
     llog = lift_to_pose(arm, ft, cfg, f_stop)
+    phases = [PhaseSpan("grasp", t_sim, t_grasped), PhaseSpan("lift", t_grasped, cell.sim.time)]
     cell.robot.hold(0.5)
     fz = np.array([s.fz for s in llog.forces]) if llog.forces else np.zeros(1)
     held = cell.held("right")
     lifted = [i for i in cell.truth.raised_since(coms0, 0.10) if i not in held]
-    save_force_plot(out / "force.png", llog.forces, f_stop=f_stop, title="lift: wrist Fz")
+    save_force_plot(out / "force.png", llog.forces, f_stop=f_stop, phases=phases,
+                    title="grasp and force-monitored lift: wrist force")
     res = DemoResult(g.rank, [float(x) for x in g.pose.position], bool(llog.params.get("stopped")),
                      float(fz.max()), float(ft.latest().fz), held, lifted, out, time.perf_counter() - t_wall,
                      cell.sim.time - t_sim)
     (out / "attempt.json").write_text(json.dumps({
         "grasp": g.as_dict(), "primitives": [glog.as_dict(), llog.as_dict()],
+        "phases": [{"primitive": ph.name, "t_start": round(ph.start, 4), "t_end": round(ph.end, 4)} for ph in phases],
         "truth": {"held": held, "lifted_with": lifted},
         "fz_peak": res.fz_peak, "fz_final": res.fz_final, "wall_s": res.wall_s, "sim_s": res.sim_s,
     }, indent=1, default=float))

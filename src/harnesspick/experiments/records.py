@@ -70,9 +70,11 @@ class _PhaseClock:
 
     Per primitive (the time since the previous one ended, so the first includes the grasp detection): simulated
     seconds, wall seconds in all and inside the physics steps, and the mean awake bodies, awake kinematic trees (one
-    per harness, one for the robot) and contacts per step. Passes every call on to ``then`` (the truth tracker)."""
+    per harness, one for the robot) and contacts per step, and its start and end on the cell's clock (``t_start``,
+    ``t_end``, s: the clock the force samples carry). Passes every call on to ``then`` (the truth tracker)."""
 
     def __init__(self, cell: Any, then: TruthTracker | None):
+        self.cell = cell
         sim = getattr(cell, "sim", None)
         self.stats = getattr(sim, "stats", None)
         self.active = self.stats is not None
@@ -83,6 +85,7 @@ class _PhaseClock:
 
     def _mark(self) -> None:
         self._wall = time.perf_counter()
+        self._t = float(self.cell.time)
         self._steps = self.stats.snapshot() if self.stats is not None else None
 
     def __call__(self, name: str, log: Any) -> None:
@@ -92,7 +95,8 @@ class _PhaseClock:
             return
         cost = self.stats.since(self._steps, self.timestep)
         cost["step_wall_s"] = cost.pop("wall_s")
-        self.phases.append({"primitive": name, "wall_s": round(time.perf_counter() - self._wall, 4), **cost})
+        self.phases.append({"primitive": name, "wall_s": round(time.perf_counter() - self._wall, 4), **cost,
+                            "t_start": round(self._t, 4), "t_end": round(float(self.cell.time), 4)})
         self._mark()
 
 

@@ -22,25 +22,31 @@ def write_summary(path: str | Path, records: Sequence[dict], settings: dict | No
 
 
 def save_tuning_plot(path: str | Path, records: Sequence[dict], title: str = "") -> Path:
-    """F_stop and F_fail in force after each attempt (Algorithm 2's online tuning), with each attempt's F_z^t marked
-    by the outcome the ground truth gives (one harness delivered or not; a cell without ground truth: unjudged)."""
+    """F_stop and F_fail in force over a run (Algorithm 2's online tuning), with each attempt's F_z^t marked by the
+    outcome the ground truth gives (one harness delivered or not; a cell without ground truth: unjudged).
+
+    Attempt ``i`` sits at x = i (integer ticks, from the first attempt on); the thresholds it started with hold
+    over [i - 0.5, i + 0.5) and change at i + 0.5 to those after it. The legend sits beside the axes, off the lines.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     recs = sorted(records, key=lambda r: r["attempt"])
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(6, 3))
+    fig, ax = plt.subplots(figsize=(7.5, 3.2))
     if recs:
-        x = [r["attempt"] for r in recs]
-        x0 = [x[0] - 1, *x]  # the thresholds the first attempt started with, then after each attempt
+        x = [int(r["attempt"]) for r in recs]
+        edges = [x[0] - 0.5, *(i + 0.5 for i in x)]  # before the first attempt, then after each
         for key, label, style in (("f_stop", "F_stop", dict(color="tab:orange", ls="-")),
                                   ("f_fail", "F_fail", dict(color="tab:red", ls="--"))):
             y = [recs[0]["thresholds_before"][key]] + [r["thresholds_after"][key] for r in recs]
+            # one more point so the last value is drawn over its half attempt too
             # (style holds Line2D properties; mypy matches **style against step's data= parameter too)
-            ax.step(x0, y, where="post", label=label, lw=1.5, **style)  # type: ignore[arg-type]
+            ax.step([*edges, edges[-1]], [*y, y[-1]], where="post", label=label, lw=1.5, **style)  # type: ignore[arg-type]
         for ok, marker, label in ((True, "o", "F_z^t, success"), (False, "x", "F_z^t, failure"),
                                   (None, "+", "F_z^t, no ground truth")):
             pts = [(r["attempt"], f) for r in recs if (r["truth"] or {}).get("success") == ok
@@ -49,10 +55,14 @@ def save_tuning_plot(path: str | Path, records: Sequence[dict], title: str = "")
                 # (mypy cannot tell the star-args are exactly x and y, so it sees them filling s too)
                 ax.scatter(*zip(*pts, strict=True), marker=marker, s=18, color="tab:blue", label=label,  # type: ignore[misc]
                            zorder=3)
-        ax.legend(loc="upper right", fontsize=7)
-    ax.set_xlabel("attempt")
+        ax.set_xlim(edges[0], edges[-1])
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, borderaxespad=0.0)
+    else:
+        ax.text(0.5, 0.5, "no attempts recorded yet", transform=ax.transAxes, ha="center", va="center", color="0.4")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True, min_n_ticks=1))
+    ax.set_xlabel("attempt (index in the run)")
     ax.set_ylabel("force (N)")
-    ax.set_title(title)
+    ax.set_title(title or "online threshold tuning: F_stop and F_fail after each attempt", fontsize=9)
     fig.tight_layout()
     fig.savefig(p, dpi=120)
     plt.close(fig)

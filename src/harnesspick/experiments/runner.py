@@ -154,13 +154,13 @@ def run_attempts(
         if video is not None and video_path is not None:
             rec["video"] = str(video_path)
         if plot_dir is not None:
-            from harnesspick.experiments.force_plot import save_force_plot
+            from harnesspick.experiments.force_plot import phase_spans, save_force_plot
 
             pth = Path(plot_dir) / f"attempt_{i:03d}.png"
             n_goal = rec["truth"]["n_goal"] if rec["truth"] is not None else "unknown"
             save_force_plot(pth, res.force_stream(), f_stop=rec["thresholds_after"]["f_stop"],
-                            f_fail=rec["thresholds_after"]["f_fail"],
-                            title=f"{method_name} attempt {i}: {rec['outcome']}, n_goal {n_goal}")
+                            f_fail=rec["thresholds_after"]["f_fail"], phases=phase_spans(rec),
+                            title=f"{method_name} attempt {i}: {rec['outcome']}, {n_goal} harness(es) delivered")
             rec["force_plot"] = str(pth)
         diverged = rec["outcome"] == "diverged"
         if task == "standard":
