@@ -30,7 +30,7 @@ from harnesspick.perception.fge import (
     detect_grasps,
     finger_and_closing_masks,
 )
-from harnesspick.perception.fge_plot import closing_box, finger_boxes, save_grasp_plot
+from harnesspick.perception.fge_plot import closing_box, draw_grasps, finger_boxes, save_grasp_plot
 
 REAL_DIR = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real" / "depth"
 HARNESS_MAPS = sorted(REAL_DIR.glob("harness_bin_*.png")) if REAL_DIR.is_dir() else []
@@ -127,9 +127,11 @@ def test_plot_is_written(tmp_path: Path) -> None:
     result = detect_grasps(hm)
     out = save_grasp_plot(tmp_path / "fge.png", hm, result)
     img = cv2.imread(str(out))
-    assert img is not None and img.shape == (*hm.shape, 3)
+    assert img is not None and img.shape[0] > hm.shape[0] and img.shape[1] > hm.shape[1]  # map, bar and legend
     # the best grasp is drawn in green on a grey map
     assert ((img[:, :, 1] > 150) & (img[:, :, 0] < 50) & (img[:, :, 2] < 50)).sum() > 50
+    # the bare picture keeps one pixel per depth pixel
+    assert draw_grasps(hm, result.grasps).shape == (*hm.shape, 3)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -67,7 +67,8 @@ def fge_command(
                       f"{g.tip_height * 1e3:.1f}", f"{g.height * 1e3:.1f}")
     console.print(table)
     if out is not None:
-        save_grasp_plot(out, hm, result.grasps, hand)
+        save_grasp_plot(out, hm, result.grasps, hand,
+                        title=f"FGE on {image.name}: the {len(result)} best grasps, ranked by graspability")
         console.print(f"picture written to {out}")
     if json_out is not None:
         doc = {

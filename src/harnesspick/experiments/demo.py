@@ -44,7 +44,8 @@ def view_and_detect(cell, png: str | Path | None = None, max_candidates: int = 1
     hm, result = detect_candidates(cell.camera, PolicyConfig(), max_candidates, hand)
     if png is not None:
         Path(png).parent.mkdir(parents=True, exist_ok=True)
-        save_grasp_plot(Path(png), hm, result.grasps)
+        save_grasp_plot(Path(png), hm, result.grasps, hand, title=f"the policy's view of the bin: the "
+                        f"{len(result.grasps)} best FGE grasps, ranked by graspability")
     return result
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from harnesspick.experiments.summary import summarize
 
@@ -22,8 +23,21 @@ def write_summary(path: str | Path, records: Sequence[dict], settings: dict | No
 
 
 def save_tuning_plot(path: str | Path, records: Sequence[dict], title: str = "") -> Path:
+    """:func:`tuning_figure` of the records as a PNG; returns the path."""
+    fig = tuning_figure(records, title)
+    import matplotlib.pyplot as plt  # (after tuning_figure chose the Agg backend)
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(p, dpi=120)
+    plt.close(fig)
+    return p
+
+
+def tuning_figure(records: Sequence[dict], title: str = "") -> Any:
     """F_stop and F_fail in force over a run (Algorithm 2's online tuning), with each attempt's F_z^t marked by the
-    outcome the ground truth gives (one harness delivered or not; a cell without ground truth: unjudged).
+    outcome the ground truth gives (one harness delivered or not; a cell without ground truth: unjudged); a
+    Matplotlib Figure (Agg) whose one Axes is the plot.
 
     Attempt ``i`` sits at x = i (integer ticks, from the first attempt on); the thresholds it started with hold
     over [i - 0.5, i + 0.5) and change at i + 0.5 to those after it. The legend sits beside the axes, off the lines.
@@ -35,8 +49,6 @@ def save_tuning_plot(path: str | Path, records: Sequence[dict], title: str = "")
     from matplotlib.ticker import MaxNLocator
 
     recs = sorted(records, key=lambda r: r["attempt"])
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(7.5, 3.2))
     if recs:
         x = [int(r["attempt"]) for r in recs]
@@ -64,6 +76,4 @@ def save_tuning_plot(path: str | Path, records: Sequence[dict], title: str = "")
     ax.set_ylabel("force (N)")
     ax.set_title(title or "online threshold tuning: F_stop and F_fail after each attempt", fontsize=9)
     fig.tight_layout()
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    return p
+    return fig

@@ -2,6 +2,8 @@
 
 Each grasp is drawn as its two open finger rectangles joined by the closing line, with its rank
 (1 = best) next to it. The best grasp is green, the others yellow; holes (NaN) are dark blue.
+:func:`draw_grasps` gives the bare picture (one pixel per depth pixel); :func:`save_grasp_plot` writes it as a
+figure that stands alone: a title, a legend and a colour bar of the height (brighter = higher = nearer the camera).
 """
 
 from __future__ import annotations
@@ -9,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -39,15 +42,27 @@ def closing_box(grasp: Grasp, hand: HandModel, m_per_px: float) -> np.ndarray:
     return cv2.boxPoints(((grasp.u, grasp.v), size, -math.degrees(grasp.angle)))
 
 
-def depth_to_bgr(image: HeightMap | np.ndarray) -> np.ndarray:
-    """Grey BGR picture of a height map (or an 8-bit depth image), brighter = higher, holes dark blue."""
+def _heights(image: HeightMap | np.ndarray) -> np.ndarray:
     h = image.height if isinstance(image, HeightMap) else np.asarray(image)
     if h.ndim == 3:
         h = h[:, :, 0]
-    h = h.astype(np.float32)
+    return h.astype(np.float32)
+
+
+def grey_range(image: HeightMap | np.ndarray) -> tuple[float, float]:
+    """The values black and white stand for in :func:`depth_to_bgr`: the lowest and highest valid height (m for a
+    height map, grey levels for a raw image)."""
+    h = _heights(image)
+    valid = h[np.isfinite(h)]
+    return (float(valid.min()), float(valid.max())) if valid.size else (0.0, 1.0)
+
+
+def depth_to_bgr(image: HeightMap | np.ndarray) -> np.ndarray:
+    """Grey BGR picture of a height map (or an 8-bit depth image), brighter = higher, holes dark blue; black and
+    white are :func:`grey_range`."""
+    h = _heights(image)
     holes = ~np.isfinite(h)
-    valid = h[~holes]
-    lo, hi = (float(valid.min()), float(valid.max())) if valid.size else (0.0, 1.0)
+    lo, hi = grey_range(h)
     grey = np.zeros(h.shape, np.uint8)
     if hi > lo:
         grey = np.clip((np.nan_to_num(h, nan=lo) - lo) / (hi - lo) * 255, 0, 255).astype(np.uint8)
@@ -94,10 +109,68 @@ def save_grasp_plot(
     grasps: Iterable[Grasp],
     hand: HandModel | None = None,
     m_per_px: float | None = None,
+    title: str = "",
 ) -> Path:
-    """Draw the grasps (:func:`draw_grasps`) and write them to a PNG file; returns the path."""
+    """:func:`grasp_figure` as a PNG file; returns the path."""
+    fig = grasp_figure(image, grasps, hand, m_per_px, title)
+    import matplotlib.pyplot as plt  # (after grasp_figure chose the Agg backend)
+
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(p), draw_grasps(image, grasps, hand, m_per_px)):
+    fig.savefig(p)
+    plt.close(fig)
+    if not p.is_file():
         raise ValueError(f"could not write image to {p}")
     return p
+
+
+def grasp_figure(
+    image: HeightMap | np.ndarray,
+    grasps: Iterable[Grasp],
+    hand: HandModel | None = None,
+    m_per_px: float | None = None,
+    title: str = "",
+) -> Any:
+    """The grasps drawn on the depth map (:func:`draw_grasps`) as a Matplotlib Figure (Agg) that stands alone: a
+    title, a legend (what the colours and numbers mean) and a colour bar of the height (mm above the bin floor,
+    brighter = higher)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import Normalize
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    grasps = list(grasps)
+    bgr = draw_grasps(image, grasps, hand, m_per_px)
+    metric = isinstance(image, HeightMap)
+    scale = m_per_px if m_per_px is not None else (image.m_per_px if isinstance(image, HeightMap) else None)
+    lo, hi = grey_range(image)
+    unit = 1e3 if metric else 1.0  # heights in mm; a raw image's grey levels as they are
+    h_px, w_px = bgr.shape[:2]
+    zoom = float(np.clip(600 / max(w_px, h_px), 0.5, 2.0))  # the image 300-1200 px on its long side
+    fig = plt.figure(figsize=(w_px * zoom / 100 + 2.4, h_px * zoom / 100 + 1.6), dpi=100)
+    ax = fig.add_axes((0.9 / (w_px * zoom / 100 + 2.4), 1.0 / (h_px * zoom / 100 + 1.6),
+                       w_px * zoom / 100 / (w_px * zoom / 100 + 2.4), h_px * zoom / 100 / (h_px * zoom / 100 + 1.6)))
+    ax.imshow(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), interpolation="nearest")
+    px = f" ({scale * 1e3:.2f} mm per px)" if scale else ""
+    ax.set_xlabel(f"u (px){px}", fontsize=8)
+    ax.set_ylabel("v (px)", fontsize=8)
+    ax.tick_params(labelsize=7)
+    n = len(grasps)
+    ax.set_title(title or f"FGE grasps: the {n} best of the depth map, ranked by graspability", fontsize=9)
+    sm = plt.cm.ScalarMappable(norm=Normalize(lo * unit, hi * unit), cmap="gray")
+    cax = fig.add_axes((ax.get_position().x1 + 0.15 / fig.get_figwidth(), ax.get_position().y0,
+                        0.18 / fig.get_figwidth(), ax.get_position().height))
+    bar = fig.colorbar(sm, cax=cax)
+    bar.set_label("height above the bin floor (mm)\nbrighter = higher (nearer the camera)" if metric
+                  else "grey level (brighter = higher)", fontsize=7)
+    bar.ax.tick_params(labelsize=7)
+    rgb = [tuple(c / 255 for c in reversed(col)) for col in (BEST, OTHER, HOLE)]
+    handles = [Line2D([], [], color=rgb[0], lw=2, label="best grasp (rank 1)"),
+               Line2D([], [], color=rgb[1], lw=2, label="other grasps: the number is the rank (1 = best score)"),
+               Patch(facecolor=rgb[2], label="no depth (hole)")]
+    fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=7, frameon=False,
+               title="boxes: the open fingers; line: where they close", title_fontsize=7)
+    return fig
