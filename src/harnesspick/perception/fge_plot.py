@@ -167,7 +167,7 @@ def grasp_figure(
     bar.set_label("height above the bin floor (mm)\nbrighter = higher (nearer the camera)" if metric
                   else "grey level (brighter = higher)", fontsize=7)
     bar.ax.tick_params(labelsize=7)
-    rgb = [tuple(c / 255 for c in reversed(col)) for col in (BEST, OTHER, HOLE)]
+    rgb = [(col[2] / 255, col[1] / 255, col[0] / 255) for col in (BEST, OTHER, HOLE)]  # from BGR
     handles = [Line2D([], [], color=rgb[0], lw=2, label="best grasp (rank 1)"),
                Line2D([], [], color=rgb[1], lw=2, label="other grasps: the number is the rank (1 = best score)"),
                Patch(facecolor=rgb[2], label="no depth (hole)")]
