@@ -36,14 +36,21 @@ def _load(path: Path, px_per_mm: float, mm_per_level: float) -> HeightMap:
 
 @app.command("fge")
 def fge_command(
-    image: Annotated[Path, typer.Argument(help="8-bit depth PNG (brighter = higher) or .npy height map (m)")],
+    image: Annotated[Path, typer.Argument(
+        help="8-bit depth PNG (brighter = higher), a metric 16-bit depth PNG with its metadata (as 'harnesspick bin"
+        " --depth-png' writes: cropped to its bin) or .npy height map (m)")],
     n: Annotated[int, typer.Option("--n", min=1, help="number of grasps")] = 5,
-    px_per_mm: Annotated[float, typer.Option("--px-per-mm", help="image scale (px per mm)")] = DEFAULT_PX_PER_MM,
-    mm_per_level: Annotated[float, typer.Option("--mm-per-level", help="mm per grey level")] = DEFAULT_MM_PER_LEVEL,
+    px_per_mm: Annotated[float, typer.Option(
+        "--px-per-mm", help="image scale (px per mm) of an 8-bit PNG or a .npy map")] = DEFAULT_PX_PER_MM,
+    mm_per_level: Annotated[float, typer.Option(
+        "--mm-per-level", help="mm per grey level of an 8-bit PNG")] = DEFAULT_MM_PER_LEVEL,
     angle_step: Annotated[float, typer.Option("--angle-step", help="closing angle step (deg)")] = 22.5,
     finger_width: Annotated[float, typer.Option(help="finger width (mm)")] = 8.0,
     finger_length: Annotated[float, typer.Option(help="finger length (mm)")] = 25.0,
     opening: Annotated[float, typer.Option(help="open width between the fingers (mm)")] = 48.0,
+    holes: Annotated[str | None, typer.Option(
+        help="what FGE makes of pixels without depth: floor or obstacle (default: floor for a metric depth PNG, as"
+        " the policy treats its camera's holes; obstacle otherwise)")] = None,
     out: Annotated[Path | None, typer.Option("--out", help="write a picture of the grasps (PNG)")] = None,
     json_out: Annotated[
         str | None, typer.Option("--json", help="write the grasps as JSON to this file ('-': stdout)")
@@ -54,7 +61,9 @@ def fge_command(
     try:
         hm = _load(image, px_per_mm, mm_per_level)
         hand = HandModel(finger_width=finger_width / 1e3, finger_length=finger_length / 1e3, opening=opening / 1e3)
-        config = FGEConfig(max_grasps=n, angle_step_deg=angle_step)
+        if holes is None:
+            holes = "floor" if hm.calibration is not None else FGEConfig().holes
+        config = FGEConfig(max_grasps=n, angle_step_deg=angle_step, holes=holes)  # type: ignore[arg-type]
     except (OSError, ValueError) as e:  # the same boxed usage error as every other command
         raise typer.BadParameter(str(e)) from e
     result = detect_grasps(hm, config, hand)

@@ -103,7 +103,9 @@ def bin_command(
     harness: str = typer.Option("medium", help="harness preset (medium, long) or a YAML/JSON file"),
     n: int = typer.Option(15, min=1, help="harnesses in the bin"),
     seed: int = typer.Option(0, help="bin seed"),
-    depth_png: Path | None = typer.Option(None, help="also save the simulated depth map here"),
+    depth_png: Path | None = typer.Option(
+        None, help="also save the simulated depth map here: a 16-bit PNG of metric depth (0.1 mm per unit, 0 = no"
+        " return) with its calibration and the bin's box in its metadata, which 'harnesspick fge' reads"),
     cell_file: Path | None = typer.Option(None, "--cell", help="simulated cell config YAML/JSON (as for pick --cell)"),
     pour: bool = typer.Option(False, "--pour", help="pour and settle anew, even where a bin is shipped or cached"
                               " (a poured bin depends on the machine)"),
@@ -134,12 +136,15 @@ def bin_command(
     })
     console.print_json(json.dumps(stats, default=float))
     if depth_png is not None:
-        import cv2
+        from harnesspick.devices.depth_png import DEFAULT_SCALE_M_PER_UNIT, save_depth_frame_png
+        from harnesspick.policy.config import PolicyConfig
+        from harnesspick.policy.methods import bin_view
 
-        d = cell.camera.capture().depth
-        lo, hi = np.nanpercentile(d, 1), np.nanpercentile(d, 99)
-        img = np.nan_to_num(np.clip((hi - d) / (hi - lo), 0, 1) * 255).astype(np.uint8)
+        frame = cell.camera.capture()
+        roi, floor_z, ceiling = bin_view(frame.calibration, PolicyConfig())
         depth_png.parent.mkdir(parents=True, exist_ok=True)
-        cv2.imwrite(str(depth_png), img)
-        console.print(f"wrote {depth_png}")
+        save_depth_frame_png(depth_png, frame, DEFAULT_SCALE_M_PER_UNIT,
+                             {"bin_roi": list(roi), "floor_z": floor_z, "pile_ceiling": ceiling})
+        console.print(f"wrote {depth_png}: metric depth, 16 bits at {DEFAULT_SCALE_M_PER_UNIT * 1e3:g} mm per unit, "
+                      f"with its calibration and the bin's box (harnesspick fge {depth_png} finds the grasps)")
     cell.close()

@@ -12,6 +12,9 @@ Two kinds of input are supported:
   ``mm_per_level`` (default 132.6 / 255 = 0.52 mm per grey level: the original ``pc2depth`` clipped
   robot z to the 13.26 cm band [-0.0519, 0.0807] m of the main bin and normalised it to 0..255).
   That grey scale is approximate: the original normalised min-max per frame.
+* **Self-describing metric depth PNGs** (16-bit, scale and calibration in the file; what
+  ``harnesspick bin --depth-png`` writes): :func:`height_map_from_depth_png`, which :func:`load_depth_image`
+  picks by itself.
 * **Metric depth maps** (distance from the camera along its optical axis, metres, NaN holes), e.g. a
   :class:`~harnesspick.devices.interfaces.DepthFrame` from the simulated camera. Heights come from the
   camera height (camera looking straight down) or from the calibration (every pixel back-projected to
@@ -28,7 +31,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from harnesspick.devices.depth_png import depth_png_metadata, load_depth_frame_png
 from harnesspick.devices.interfaces import CameraCalibration, DepthFrame
+from harnesspick.perception.bin_roi import crop_frame
 
 DEFAULT_PX_PER_MM = 1.8965
 """Original cell's ``real2pixel`` (config_cable.yaml), used for the real 8-bit depth images."""
@@ -151,7 +156,10 @@ def load_depth_image(
     floor_level: float = 0.0,
     black_is_hole: bool = False,
 ) -> HeightMap:
-    """Read an 8-bit (or 16-bit) depth PNG (brighter = higher) into a :class:`HeightMap`.
+    """Read a depth PNG into a :class:`HeightMap`: an 8-bit (or 16-bit) height image (brighter = higher, scaled
+    by ``px_per_mm`` and ``mm_per_level``), or a self-describing metric depth PNG (16-bit, with its scale and
+    calibration in its metadata, as ``harnesspick bin --depth-png`` writes: :func:`height_map_from_depth_png`;
+    ``px_per_mm`` and ``mm_per_level`` are then not used).
 
     Raises ``FileNotFoundError`` if the file is missing and ``ValueError`` if it cannot be decoded, is a
     colour image, has an unsupported dtype or is too small.
@@ -165,6 +173,8 @@ def load_depth_image(
     img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
     if img is None:
         raise ValueError(f"{p}: cannot decode image (corrupt or not an image file)")
+    if img.dtype == np.uint16 and depth_png_metadata(p) is not None:
+        return height_map_from_depth_png(p)
     gray = to_grayscale(img, str(p))
     return height_map_from_gray(
         gray,
@@ -174,6 +184,28 @@ def load_depth_image(
         black_is_hole=black_is_hole,
         source=str(p),
     )
+
+
+def height_map_from_depth_png(path: str | Path) -> HeightMap:
+    """The height map of a self-describing metric depth PNG
+    (:func:`~harnesspick.devices.depth_png.save_depth_frame_png`): depth back-projected through its calibration,
+    heights above its ``floor_z`` (base frame, m; default 0), cropped to its ``bin_roi`` ([u0, v0, u1, v1] px) if it
+    has one, and anything higher than its ``pile_ceiling`` (m above the floor) counted as floor, as the policy's
+    view of the bin (:func:`harnesspick.policy.methods.detect_candidates`)."""
+    frame, meta = load_depth_frame_png(path)
+    roi = meta.get("bin_roi")
+    if roi is not None:
+        if not (isinstance(roi, list) and len(roi) == 4):
+            raise ValueError(f"{path}: bin_roi must be [u0, v0, u1, v1], got {roi!r}")
+        u0, v0, u1, v1 = (int(x) for x in roi)
+        h, w = frame.depth.shape
+        if not (0 <= u0 < u1 <= w and 0 <= v0 < v1 <= h):
+            raise ValueError(f"{path}: bin_roi {roi} does not fit the {w}x{h} image")
+        frame = crop_frame(frame, (u0, v0, u1, v1))
+    hm = height_map_from_depth(frame.depth, calibration=frame.calibration, floor_z=float(meta.get("floor_z", 0.0)),
+                               source=str(path))
+    ceiling = meta.get("pile_ceiling")
+    return floor_above(hm, float(ceiling)) if ceiling is not None else hm
 
 
 def height_map_from_depth(

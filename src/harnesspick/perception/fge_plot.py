@@ -150,9 +150,13 @@ def grasp_figure(
     unit = 1e3 if metric else 1.0  # heights in mm; a raw image's grey levels as they are
     h_px, w_px = bgr.shape[:2]
     zoom = float(np.clip(600 / max(w_px, h_px), 0.5, 2.0))  # the image 300-1200 px on its long side
-    fig = plt.figure(figsize=(w_px * zoom / 100 + 2.4, h_px * zoom / 100 + 1.6), dpi=100)
-    ax = fig.add_axes((0.9 / (w_px * zoom / 100 + 2.4), 1.0 / (h_px * zoom / 100 + 1.6),
-                       w_px * zoom / 100 / (w_px * zoom / 100 + 2.4), h_px * zoom / 100 / (h_px * zoom / 100 + 1.6)))
+    img_w, img_h = w_px * zoom / 100, h_px * zoom / 100  # inches at 100 dpi
+    fig_w = img_w + 2.4  # the axis labels left, the colour bar right
+    one_row = fig_w >= 7.5  # the legend's three entries side by side, or one above the other
+    bottom = 1.0 if one_row else 1.35  # the x axis and the legend below the image
+    fig_h = img_h + bottom + 0.5
+    fig = plt.figure(figsize=(fig_w, fig_h), dpi=100)
+    ax = fig.add_axes((0.9 / fig_w, bottom / fig_h, img_w / fig_w, img_h / fig_h))
     ax.imshow(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), interpolation="nearest")
     px = f" ({scale * 1e3:.2f} mm per px)" if scale else ""
     ax.set_xlabel(f"u (px){px}", fontsize=8)
@@ -171,6 +175,6 @@ def grasp_figure(
     handles = [Line2D([], [], color=rgb[0], lw=2, label="best grasp (rank 1)"),
                Line2D([], [], color=rgb[1], lw=2, label="other grasps: the number is the rank (1 = best score)"),
                Patch(facecolor=rgb[2], label="no depth (hole)")]
-    fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=7, frameon=False,
+    fig.legend(handles=handles, loc="lower center", ncol=3 if one_row else 1, fontsize=7, frameon=False,
                title="boxes: the open fingers; line: where they close", title_fontsize=7)
     return fig

@@ -32,7 +32,7 @@ from typing import Any, Protocol, cast, runtime_checkable
 import numpy as np
 
 from harnesspick.devices.errors import HarnesspickError
-from harnesspick.devices.interfaces import DepthCamera, Pose
+from harnesspick.devices.interfaces import CameraCalibration, DepthCamera, Pose
 from harnesspick.perception.bin_roi import bin_roi, crop_frame
 from harnesspick.perception.depth_image import HeightMap, floor_above, height_map_from_frame
 from harnesspick.perception.fge import FGEResult, Grasp, HandModel, detect_grasps
@@ -85,14 +85,22 @@ def detect_candidates(camera: DepthCamera, cfg: PolicyConfig, max_grasps: int = 
     """Capture, crop to the main bin (inset at the floor by ``poses.wall_clearance`` so the hand clears the walls),
     height map (anything higher than ``poses.pile_ceiling`` above the rim counts as floor: the robot), FGE
     (``cfg.fge``) with base poses."""
-    p = cfg.poses
     frame = camera.capture()
-    floor_z = p.main_bin_center[2]
-    center, size = np.array(p.main_bin_center), np.array(p.main_bin_size)
-    roi = bin_roi(frame.calibration, center, size, floor_z, inset=p.wall_clearance - cfg.fge.wall_margin)
+    roi, floor_z, ceiling = bin_view(frame.calibration, cfg)
     hm = height_map_from_frame(crop_frame(frame, roi), floor_z=floor_z)
-    hm = floor_above(hm, size[2] + p.pile_ceiling)
+    hm = floor_above(hm, ceiling)
     return hm, detect_grasps(hm, cfg.fge.model_copy(update={"max_grasps": max_grasps}), hand)
+
+
+def bin_view(calibration: CameraCalibration, cfg: PolicyConfig) -> tuple[tuple[int, int, int, int], float, float]:
+    """How :func:`detect_candidates` looks at the main bin through a camera: the pixel box (u0, v0, u1, v1) of the
+    bin inset by ``poses.wall_clearance`` less FGE's wall margin, the base-frame z of the bin floor (m) and the
+    height above the floor (m) over which anything counts as floor (the robot, not the pile)."""
+    p = cfg.poses
+    floor_z = float(p.main_bin_center[2])
+    center, size = np.array(p.main_bin_center), np.array(p.main_bin_size)
+    roi = bin_roi(calibration, center, size, floor_z, inset=p.wall_clearance - cfg.fge.wall_margin)
+    return roi, floor_z, float(size[2] + p.pile_ceiling)
 
 
 class PickingMethod:
