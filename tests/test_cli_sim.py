@@ -107,8 +107,8 @@ def test_pick_into_a_folder_of_another_run_is_refused_before_anything_runs(tmp_p
     (out / "attempts.run.json").write_text(json.dumps({"settings": settings}))
     res = runner.invoke(app, ["pick", "--method", "Lift-G", "--task", "fresh", "--n", "25", "-N", "2",
                               "--out", str(out)])
-    assert res.exit_code == 2, res.output
-    assert "n_objects: 15 in the run, 25 now" in " ".join(res.output.split()), res.output
+    assert res.exit_code == 2 and "╭" in res.output and "'--out'" in res.output, res.output  # Typer's error box
+    assert "n_objects: 15 in the run, 25 now" in _boxed_text(res.output), res.output
     assert (out / "attempts.jsonl").read_text() == json.dumps(rec) + "\n"
 
 
@@ -139,3 +139,54 @@ def test_demo_and_bin_refuse_a_bad_harness_or_cell_file_before_pouring(tmp_path,
             res = runner.invoke(app, [*cmd, *args])
             assert res.exit_code == 2 and word in res.output, (cmd, res.output)
     assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").iterdir())
+
+
+def _boxed_text(output: str) -> str:
+    """A command's output as one line, the error box's frame and wrapping taken out."""
+    lines = [ln.strip().strip("│╭╮╰╯─").strip() for ln in output.splitlines()]
+    return " ".join(" ".join(lines).split())
+
+
+def test_every_command_reports_bad_input_in_typers_error_box(tmp_path, monkeypatch):
+    monkeypatch.setenv("HARNESSPICK_CACHE", str(tmp_path / "cache"))
+    not_an_image = tmp_path / "x.png"
+    not_an_image.write_text("not a png")
+    for args, words in (
+        (["fge", str(tmp_path / "none.png")], ["depth image not found", "none.png"]),
+        (["fge", str(not_an_image)], ["cannot decode image"]),
+        (["fge", str(not_an_image.with_suffix(".npy"))], ["height map not found", "x.npy"]),
+        (["bin", "--harness", str(tmp_path / "nonexistent.yaml")], ["harness file not found", "nonexistent.yaml"]),
+        (["demo", "--method", "Nope-X", "--out", str(tmp_path / "d")], ["unknown method 'Nope-X'", "Ours-G"]),
+        (["pick", "--method", "Nope-X", "--out", str(tmp_path / "p")], ["unknown method 'Nope-X'"]),
+    ):
+        res = runner.invoke(app, args)
+        text = _boxed_text(res.output)
+        assert res.exit_code == 2, (args, res.output)
+        assert "Error" in res.output and "╭" in res.output and "Invalid value" in text, (args, res.output)
+        squashed = text.replace(" ", "")  # the box may wrap a long path mid-word
+        assert all(w.replace(" ", "") in squashed for w in words), (args, res.output)
+        assert not text.startswith("error:") and "Traceback" not in res.output, (args, res.output)
+    assert not (tmp_path / "d").exists() and not (tmp_path / "p").exists()
+
+
+def test_help_texts_read_as_text():
+    for cmd in ("demo", "pick", "bin", "fge"):
+        res = runner.invoke(app, [cmd, "--help"], env={"COLUMNS": "120"})
+        assert res.exit_code == 0, res.output
+        text = " ".join(res.output.split())
+        assert "``" not in text, (cmd, text)  # no raw reST markup
+        assert " ;" not in text and " ," not in text, (cmd, text)  # no words eaten before punctuation
+    demo = " ".join(runner.invoke(app, ["demo", "--help"], env={"COLUMNS": "120"}).output.split())
+    assert "--method" in demo and "--lift-only" in demo
+    bin_help = _boxed_text(runner.invoke(app, ["bin", "--help"], env={"COLUMNS": "120"}).output)
+    assert "16-bit" in bin_help and "fge" in bin_help  # what --depth-png writes, and who reads it
+
+
+def test_the_readme_command_table_lists_the_options_newcomers_need():
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    rows = {cmd: next(ln for ln in readme.splitlines() if ln.startswith(f"| `harnesspick {cmd}"))
+            for cmd in ("demo", "pick", "bin", "fge")}
+    assert "--method" in rows["demo"] and "--preset" in rows["pick"] and "--depth-png" in rows["bin"]
+    assert "16-bit" in rows["fge"]  # fge reads what bin --depth-png writes

@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import typer
 
+CommandFailed: type[Exception] = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException")
+"""``raise CommandFailed(message)``: a command that cannot finish (not a usage error), reported in Typer's error box
+like the usage errors (``typer.BadParameter``), exit status 1. (Click's ClickException, which Typer vendors in newer
+versions and does not export.)"""
+
 app = typer.Typer(help="harnesspick: closed-loop bin picking of entangled wire harnesses.", no_args_is_help=True)
 
 

@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from harnesspick.cli import app
+from harnesspick.cli import CommandFailed, app
 
 console = Console()
 bins_app = typer.Typer(help="the shipped benchmark bins: the same settled bin on every machine", no_args_is_help=True)
@@ -81,6 +81,5 @@ def build_command(
             bar.advance(task)
     index = ShippedBins(RECIPE).write_index()
     console.print(f"index: {index}")
-    if failed:
-        console.print("[red]failed:[/red]\n" + "\n".join(failed))
-        raise typer.Exit(1)
+    if failed:  # Typer's error box, as every command's errors
+        raise CommandFailed(f"{len(failed)} bin(s) failed:\n" + "\n".join(failed))

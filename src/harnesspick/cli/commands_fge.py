@@ -26,6 +26,8 @@ from harnesspick.perception.fge_plot import save_grasp_plot
 
 def _load(path: Path, px_per_mm: float, mm_per_level: float) -> HeightMap:
     if path.suffix.lower() == ".npy":  # a metric height map (m above the bin floor, NaN = hole)
+        if not path.is_file():
+            raise FileNotFoundError(f"height map not found: {path}")
         try:
             arr = np.load(path, allow_pickle=False)
         except (OSError, ValueError) as e:

@@ -195,6 +195,5 @@ def pick_command(
     try:
         run_and_report(method, attempts, harness=harness, n=n, seed=seed, task=task, cfg=cfg, out=out, video=video,
                        cell_cfg=cell_cfg, cell_factory=cell_factory)
-    except (RunSettingsMismatch, CellPosesMismatch) as e:  # refused before any attempt ran
-        console.print(f"[red]error:[/red] {e}")
-        raise typer.Exit(2) from None
+    except (RunSettingsMismatch, CellPosesMismatch) as e:  # refused before any attempt ran: the usage error box
+        raise typer.BadParameter(str(e), param_hint="'--out'") from None

@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from harnesspick.cli import app
+from harnesspick.cli import CommandFailed, app
 
 console = Console()
 
@@ -79,10 +79,9 @@ def _lift_demo(cell, out: Path, f_stop: float | None, t0: float, cfg=None) -> No
     with console.status("FGE, grasp and lift..."):
         try:
             r = pick_and_lift(cell, out, f_stop=f_stop, cfg=cfg)
-        except RuntimeError as e:  # no grasp found or none held: say so, keep the grasp picture
-            console.print(f"[red]no pick in this bin:[/red] {e} (see {out}/grasps.png; try another --seed)")
+        except RuntimeError as e:  # no grasp found or none held: say so (Typer's error box), keep the grasp picture
             cell.close()
-            raise typer.Exit(1) from None
+            raise CommandFailed(f"no pick in this bin: {e} (see {out}/grasps.png; try another --seed)") from None
     t = Table(title="grasp and lift")
     t.add_column("item")
     t.add_column("value")
