@@ -28,7 +28,7 @@ Prints a line per finished attempt, a table, and ends with one JSON line of the 
                                [--jobs 2] [--out runs/bench_bins]
     python bench/bench_bins.py --quick     # 5 medium / 3 long, 1 seed, 2 attempts per Standard chain: a smoke run
 
-Defaults: Standard chains of 12 attempts on seeds 0 and 1 (24 attempts per Standard row), Emptying runs on seeds
+Defaults: Standard chains of 12 attempts on seeds 0 and 100 (24 attempts per Standard row), Emptying runs on seeds
 0, 1 and 2 (15 medium: about 30-45 attempts; 8 long: capped at 2 x 8 attempts each).
 """
 
@@ -86,7 +86,7 @@ def wilson(k: int, n: int, z: float = 1.96) -> list[float]:
     d = 1 + z * z / n
     c = (p + z * z / (2 * n)) / d
     h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return [round(float(c - h), 3), round(float(c + h), 3)]
+    return [round(max(0.0, float(c - h)), 3), round(min(1.0, float(c + h)), 3)]
 
 
 def run_unit(row: Row, seed: int, attempts: int, out_dir: str, cell_file: str | None) -> dict:
@@ -110,6 +110,22 @@ def run_unit(row: Row, seed: int, attempts: int, out_dir: str, cell_file: str | 
                         on_record=progress, cell_cfg=cell_cfg)
     return {"row": row.key, "seed": seed, "records": recs, "wall_s": time.perf_counter() - tic,
             "cpu_s": time.process_time() - cpu}
+
+
+def judged(records: list[dict]) -> list[dict]:
+    """The records with their outcome read again by today's rule (``experiments/outcomes.py``: a success is a single
+    pick), so figures from records written under an older rule are comparable."""
+    from harnesspick.experiments.outcomes import classify
+
+    out = []
+    for r in records:
+        t = r["truth"]
+        if t and t.get("locations_after") is not None and t.get("failure_mode") != "diverged":
+            n, mode, why = classify(t["locations_before"], t["locations_after"], t["events"], r["outcome"])
+            r = {**r, "truth": {**t, "n_goal": n, "failure_mode": mode, "explanation": why,
+                                "success": n == 1 and mode is None}}
+        out.append(r)
+    return out
 
 
 def lift_forces(records: list[dict]) -> list[dict]:
@@ -209,7 +225,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cell", default=None, help="CellConfig YAML of the recipe (fill: {interlock: ...})")
     ap.add_argument("--rows", nargs="+", default=["all"], help="fit, check, all, or row keys")
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="Standard chains, one per seed")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 100],
+                    help="Standard chains, one per seed (a chain of seed s refills with bins s + 1, s + 2, ... where no"
+                    " pool is shipped: keep the seeds further apart than the attempts, or the chains share bins)")
     ap.add_argument("--emptying-seeds", type=int, nargs="+", default=[0, 1, 2], help="Emptying runs, one per seed")
     ap.add_argument("--attempts", type=int, default=12, help="attempts per Standard chain")
     ap.add_argument("--emptying-cap", type=int, default=None, help="attempts per Emptying run at most (default 2 x n)")
@@ -243,7 +261,7 @@ def main() -> None:
     table = []
     sim_forces = []
     for r in rows:
-        recs = [x for u in done if u["row"] == r.key for x in u["records"]]
+        recs = judged([x for u in done if u["row"] == r.key for x in u["records"]])
         s = summarize(recs)
         k, n = s["successes"], s["attempts"]
         figures[r.key] = round(k / n, 3) if n else None

@@ -174,7 +174,9 @@ def test_one_attempt_per_method_end_to_end(cache, tmp_path, method):
     assert r["force"] and len(r["force"][0]) == 7
     assert set(r["thresholds_before"]) >= {"f_stop", "f_fail", "L"}
     t = r["truth"]
-    assert (t["failure_mode"] is None) == (t["n_goal"] == 1)
+    assert (t["failure_mode"] is None) == t["success"]
+    assert t["success"] == (t["n_goal"] == 1 and not any(
+        a == "outside" != b for a, b in zip(t["locations_after"], t["locations_before"], strict=True)))
     assert t["failure_mode"] in (None, "A", "B", "C", "D", "other")
     assert (tmp_path / "attempt_000.png").exists()
     if method.startswith("Ours"):

@@ -5,8 +5,15 @@ the failure mode.
 * ``B`` swing failure: nothing delivered and the held harness was lost in a swing/spin/circle, or a harness was
   thrown out of the bins before the release (one that lands outside after a put is ``other``);
 * ``C`` regrasp failure: nothing delivered and the main gripper held no harness after a regrasp;
-* ``D`` recovery failure: more than one harness reached the goal bin;
+* ``D`` recovery failure: more than one harness reached the goal bin, or one did and others were dragged out of the
+  main bin with it (out of the bins, first seen outside after a lift or transport);
 * ``other``: nothing delivered for another reason (lost in transport, budget, safety abort, gave up).
+
+A success is a *single pick*: exactly one harness newly in the goal bin and no other harness newly outside the bins.
+A delivery that dragged neighbours out and dropped them on the way (on the floor, a rim, between the bins) is a
+failure: ``D`` when they left with the lift or the transport, ``B`` when a swing, spin or circle threw them out. The
+paper's successes were single picks in this sense: Lift-G emptied 15 harnesses in 15 successes, so no attempt of
+that run took a second harness out of the bin (``docs/bin-calibration.md``, "Target").
 
 :class:`TruthTracker` snapshots the ground truth after every primitive (the policy's observer callback);
 :func:`classify` turns the snapshots and the locations before and after into the failure mode.
@@ -43,7 +50,13 @@ def classify(
     thrown = [i for i, (b, a) in enumerate(zip(before, after, strict=True)) if a == "outside" and b != "outside"]
     n = len(new_goal)
     if n == 1:
-        return n, None, f"harness {new_goal[0]} delivered"
+        spilled = [i for i in thrown if i != new_goal[0]]
+        if not spilled:
+            return n, None, f"harness {new_goal[0]} delivered"
+        where = _first_seen_outside(events, spilled)
+        mode = "B" if where in ("swing", "spin", "circle") else "D"
+        return n, mode, (f"harness {new_goal[0]} delivered, but harnesses {spilled} left the main bin with it (first"
+                         f" seen outside after {where or 'the attempt'}): not a single pick")
     if n > 1:
         return n, "D", f"{n} harnesses delivered together: {new_goal}"
     if outcome in ("nothing_grasped", "grasp_failed"):
@@ -62,10 +75,15 @@ def classify(
             return 0, "A", f"harness {held_prev} slipped out of the grasp during the lift"
         held_prev = held
     if thrown:
-        where = next((ev["primitive"] for ev in events if any(ev["locations"][i] == "outside" for i in thrown)), "")
+        where = _first_seen_outside(events, thrown)
         if where in ("put", "put_back"):
             return 0, "other", f"harnesses {thrown} released by {where} but landed outside the bins"
         return 0, "B", f"harnesses {thrown} thrown out of the bins (first seen after {where or 'the attempt'})"
     if not grasped:
         return 0, "A", "no harness between the jaws after the grasp"
     return 0, "other", "nothing delivered (lost in transport, budget, safety or gave up)"
+
+
+def _first_seen_outside(events: list[dict], harnesses: list[int]) -> str:
+    """The primitive after which one of ``harnesses`` was first outside the bins ('' if never seen there)."""
+    return next((ev["primitive"] for ev in events if any(ev["locations"][i] == "outside" for i in harnesses)), "")

@@ -21,7 +21,7 @@ from harnesspick.policy.closed_loop import AttemptResult, Devices
 from harnesspick.policy.methods import PickingMethod
 from harnesspick.sim.engine import SimulationDiverged
 
-RECORD_VERSION = 1
+RECORD_VERSION = 2  # 2: a success is a single pick (outcomes.py); 1 counted any lone delivery
 NO_TRUTH_NOTE = ("the cell has no ground truth: harnesses delivered, success and failure mode are not computed; "
                  "'outcome' is what the policy believes")
 
@@ -102,7 +102,7 @@ class _PhaseClock:
 
 def _truth(n_goal: int, mode: str | None, why: str, before: list[str] | None, after: list[str] | None,
            tracker: TruthTracker | None) -> dict:
-    return {"n_goal": n_goal, "success": n_goal == 1, "failure_mode": mode, "explanation": why,
+    return {"n_goal": n_goal, "success": n_goal == 1 and mode is None, "failure_mode": mode, "explanation": why,
             "locations_before": before, "locations_after": after,
             "events": tracker.events if tracker is not None else []}
 
