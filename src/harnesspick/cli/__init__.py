@@ -14,7 +14,13 @@ app = typer.Typer(help="harnesspick: closed-loop bin picking of entangled wire h
 
 def _register() -> None:
     # Each module adds its commands to ``app`` at import time.
-    from harnesspick.cli import commands_bins, commands_fge, commands_pick, commands_sim  # noqa: F401
+    from harnesspick.cli import (  # noqa: F401
+        commands_bins,
+        commands_experiment,
+        commands_fge,
+        commands_pick,
+        commands_sim,
+    )
 
 
 def main() -> None:
