@@ -20,6 +20,13 @@ instead, and ``load_1min`` (the machine's load average at the end) says how busy
     python bench/bench_throughput.py [--seeds 0 1] [--attempts 3] [--n 40] [--method Ours-G] [--workers 1|2]
                                      [--sequential]
     python bench/bench_throughput.py --quick          # 5 medium, 2 chains of 1 attempt: a smoke run
+    python bench/bench_throughput.py --runner [--backend auto|ray|processes]
+                                              # speedup_2_workers through `harnesspick experiment run`'s runner
+
+``--runner``: ``speedup_2_workers`` measured through the experiment runner (:func:`runner_speedup`): the same chains,
+as one Standard row of an experiment (one unit per seed), run with 1 and then 2 workers into fresh folders (Ray where
+installed, else local processes); the JSON line then also carries ``runner`` (backend, wall of each run, same
+outcomes) and its ``speedup_2_workers`` is the runner's.
 """
 
 from __future__ import annotations
@@ -61,6 +68,32 @@ def run_all(method: str, n_objects: int, seeds: list[int], attempts: int, worker
         return time.perf_counter() - tic, chains
 
 
+def runner_speedup(method: str, n_objects: int, seeds: list[int], attempts: int, backend: str = "auto") -> dict:
+    """The chains as units of the experiment runner (``harnesspick experiment run``), with 1 and then 2 workers,
+    each into a fresh run folder: ``{"backend", "wall_1_worker_s", "wall_2_workers_s", "speedup_2_workers",
+    "same_outcomes", "records"}`` (the records of the 2-worker run). Ray's local cluster start is inside the walls."""
+    from harnesspick.experiments.experiment_file import Experiment, Row
+    from harnesspick.experiments.parallel import run_experiment
+    from harnesspick.experiments.records import read_records
+
+    rows = [Row(id=f"seed{s}", harness="medium", task="standard", method=method, n_objects=n_objects,
+                attempts=attempts, chain=attempts, seed=s) for s in seeds]
+    exp = Experiment(name="bench-throughput", rows=rows)
+    walls, outcomes, used = {}, {}, ""
+    records: list[dict] = []
+    for workers in (1, 2):
+        with tempfile.TemporaryDirectory() as tmp:
+            res = run_experiment(exp, tmp, workers=workers, backend=backend)
+            if res.failures:
+                raise RuntimeError(f"runner: units failed: {res.failures}")
+            walls[workers], used = res.wall_s, res.backend
+            records = [r for p in sorted(Path(tmp, "rows").glob("*/*.jsonl")) for r in read_records(p)]
+            outcomes[workers] = [r["outcome"] for r in records]
+    return {"backend": used, "wall_1_worker_s": round(walls[1], 1), "wall_2_workers_s": round(walls[2], 1),
+            "speedup_2_workers": round(walls[1] / walls[2], 2), "same_outcomes": outcomes[1] == outcomes[2],
+            "records": records}
+
+
 def phase_table(records: list[dict]) -> dict[str, dict[str, float]]:
     """Per primitive name: calls, simulated and wall seconds in all, mean awake trees / bodies / contacts per step
     (weighted by simulated time)."""
@@ -97,9 +130,18 @@ def main() -> None:
     ap.add_argument("--sequential", action="store_true",
                     help="also run the chains in 1 worker, for a measured (not estimated) speedup_2_workers")
     ap.add_argument("--quick", action="store_true", help="5 harnesses, 1 attempt per chain: a smoke run")
+    ap.add_argument("--runner", action="store_true",
+                    help="measure speedup_2_workers through the experiment runner (1 then 2 workers)")
+    ap.add_argument("--backend", default="auto", choices=("auto", "ray", "processes"), help="--runner's backend")
     a = ap.parse_args()
     if a.quick:
         a.n, a.attempts = 5, 1
+    runner = None
+    if a.runner:
+        runner = runner_speedup(a.method, a.n, a.seeds, a.attempts, a.backend)
+        print(f"runner ({runner['backend']}): 1 worker {runner['wall_1_worker_s']} s, 2 workers "
+              f"{runner['wall_2_workers_s']} s: speedup_2_workers {runner['speedup_2_workers']} (same outcomes: "
+              f"{runner['same_outcomes']})")
     wall, chains = run_all(a.method, a.n, a.seeds, a.attempts, a.workers)
     records = [r for c in chains for r in c["records"]]
     for c in chains:
@@ -126,6 +168,11 @@ def main() -> None:
         same = [r["outcome"] for c in chains1 for r in c["records"]] == [r["outcome"] for r in records]
         speedup = wall1 / wall
         how = f"measured: 1 worker {wall1:.0f} s / 2 workers {wall:.0f} s (same outcomes: {same})"
+    if runner is not None:
+        speedup = runner["speedup_2_workers"]
+        how = (f"measured through the experiment runner ({runner['backend']}): 1 worker "
+               f"{runner['wall_1_worker_s']:.0f} s / 2 workers {runner['wall_2_workers_s']:.0f} s (same outcomes: "
+               f"{runner['same_outcomes']})")
     print(f"speedup_2_workers {speedup if speedup is None else round(speedup, 2)}: {how}")
     print(json.dumps({
         "attempts": n_att, "method": a.method, "n_objects": a.n, "seeds": a.seeds, "attempts_per_chain": a.attempts,
@@ -141,6 +188,7 @@ def main() -> None:
         "speedup_2_workers": round(speedup, 2) if speedup is not None else None,
         "speedup_how": how,
         "phases": table,
+        **({"runner": {k: v for k, v in runner.items() if k != "records"}} if runner is not None else {}),
     }))
 
 

@@ -11,6 +11,7 @@ cluster the run folder must be on a file system every node sees, and harnesspick
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import time
 from collections.abc import Callable
@@ -140,9 +141,9 @@ def _run_ray(units: list[dict], run_dir: str, workers: int, address: str | None,
     started = not ray.is_initialized()
     if started:
         if address:
-            ray.init(address=address, logging_level="WARNING", log_to_driver=False)
+            ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
         else:
-            ray.init(num_cpus=workers, include_dashboard=False, logging_level="WARNING", log_to_driver=False)
+            ray.init(num_cpus=workers, include_dashboard=False, logging_level=logging.WARNING, log_to_driver=False)
     try:
         task: Any = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(run_unit)
         refs = {task.remote(u, run_dir): u for u in units}
