@@ -47,9 +47,22 @@ def experiment_configs(exp: Experiment) -> tuple[dict, dict]:
 def _what_defines(manifest: dict) -> dict:
     """The part of a manifest a resumed run must share: name, scale, rows (without the paper's figures and notes)
     and configs."""
-    rows = [{k: v for k, v in r.items() if k not in ("paper", "scaled_note")} for r in manifest["rows"]]
+    rows = {r["id"]: {k: v for k, v in r.items() if k not in ("id", "paper", "scaled_note")} for r in manifest["rows"]}
     return {"experiment": manifest["experiment"], "scale": manifest["scale"], "rows": rows,
             "policy": manifest["policy"], "cell": manifest["cell"]}
+
+
+def _differences(old: dict, new: dict) -> list[str]:
+    """The experiment and scale first, then rows only in one of the two, then each common row's changed fields,
+    then the configs."""
+    head = ("experiment", "scale")
+    top = settings_differences({k: old[k] for k in head}, {k: new[k] for k in head})
+    a, b = old["rows"], new["rows"]
+    rows = [f"row {i!r} only in the run" for i in a if i not in b] + [f"row {i!r} only now" for i in b if i not in a]
+    for i in (i for i in a if i in b):
+        rows += [f"rows.{i}.{d}" for d in settings_differences(a[i], b[i])]
+    cfgs = settings_differences({k: old[k] for k in ("policy", "cell")}, {k: new[k] for k in ("policy", "cell")})
+    return top + rows + cfgs
 
 
 def prepare_run(exp: Experiment, run_dir: str | Path) -> list[dict]:
@@ -65,7 +78,7 @@ def prepare_run(exp: Experiment, run_dir: str | Path) -> list[dict]:
                 "units": [{k: v for k, v in u.items() if k not in ("policy", "cell")} for u in units]}
     old = read_manifest(run_dir)
     if old is not None and any_records(run_dir):
-        diff = settings_differences(_what_defines(old), _what_defines(manifest))
+        diff = _differences(_what_defines(old), _what_defines(manifest))
         if diff:
             shown = "; ".join(diff[:6]) + (f"; and {len(diff) - 6} more" if len(diff) > 6 else "")
             raise ExperimentMismatch(
