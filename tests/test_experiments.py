@@ -219,3 +219,15 @@ def test_the_report_of_a_run(tiny, tmp_path):
     assert "no swing in the records" in md and "no circle in the records" in md
     assert "| lift |" in md and "refill" in md
     assert (tmp_path / "report" / "fig5_force.png").exists() == ("(a) a clean lift:" in md or "(b)" in md)
+
+
+def test_experiment_help_and_the_readme_row():
+    from harnesspick.cli import _register, app
+
+    _register()
+    for cmd in (["experiment", "run", "--help"], ["experiment", "report", "--help"]):
+        res = CliRunner().invoke(app, cmd, env={"COLUMNS": "120"})
+        assert res.exit_code == 0 and "``" not in res.output, res.output
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    row = next(ln for ln in readme.splitlines() if ln.startswith("| `harnesspick experiment run"))
+    assert "--scale" in row and "--workers" in row and "--address" in row and "experiment report" in row
