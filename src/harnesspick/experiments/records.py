@@ -12,12 +12,14 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
+from harnesspick.devices.interfaces import DepthCamera, DepthFrame
 from harnesspick.experiments.outcomes import TruthTracker, classify
-from harnesspick.policy.closed_loop import AttemptResult, Devices
+from harnesspick.policy.closed_loop import AttemptResult, Devices, Observer
+from harnesspick.primitives.base import PrimitiveLog
 from harnesspick.policy.methods import PickingMethod
 from harnesspick.sim.engine import SimulationDiverged
 
@@ -26,18 +28,54 @@ NO_TRUTH_NOTE = ("the cell has no ground truth: harnesses delivered, success and
                  "'outcome' is what the policy believes")
 
 
+class AttemptWatcher(Protocol):
+    """Sees an attempt as it runs, without the policy knowing (e.g. a recording of it): every depth frame the policy
+    captures, and every primitive as it ends (the policy's ``observer`` calls)."""
+
+    def on_frame(self, frame: DepthFrame) -> None: ...
+
+    def on_primitive(self, name: str, log: PrimitiveLog) -> None: ...
+
+
+class _WatchedCamera:
+    """The cell's camera as the policy gets it when a watcher looks on: each captured frame also goes to the
+    watcher."""
+
+    def __init__(self, camera: DepthCamera, watcher: AttemptWatcher):
+        self._camera, self._watcher = camera, watcher
+
+    def capture(self) -> DepthFrame:
+        frame = self._camera.capture()
+        self._watcher.on_frame(frame)
+        return frame
+
+
+def _then_watch(observer: Observer | None, watcher: AttemptWatcher) -> Observer:
+    def both(name: str, log: PrimitiveLog) -> None:
+        if observer is not None:
+            observer(name, log)
+        watcher.on_primitive(name, log)
+
+    return both
+
+
 def attempt_record(
-    method: PickingMethod, cell: Any, index: int, meta: dict | None = None
+    method: PickingMethod, cell: Any, index: int, meta: dict | None = None, watcher: AttemptWatcher | None = None
 ) -> tuple[dict, AttemptResult]:
-    """Run one attempt of ``method`` on ``cell`` (a :class:`~harnesspick.devices.cell.Cell`) and build its record."""
+    """Run one attempt of ``method`` on ``cell`` (a :class:`~harnesspick.devices.cell.Cell`) and build its record;
+    ``watcher`` (optional) sees the attempt's depth frames and primitives as they happen."""
     has_truth = cell.truth is not None
     tracker = TruthTracker(cell) if has_truth else None
     before = list(cell.truth.locations()) if has_truth else None
     t_wall, t_sim = time.perf_counter(), cell.time
     phases = _PhaseClock(cell, tracker)
     diverged = False
+    observer: Observer | None = phases if phases.active else tracker
+    camera = cell.camera
+    if watcher is not None:
+        observer, camera = _then_watch(observer, watcher), _WatchedCamera(cell.camera, watcher)
     try:
-        res = method.attempt(Devices.of_cell(cell), cell.camera, phases if phases.active else tracker)
+        res = method.attempt(Devices.of_cell(cell), camera, observer)
     except Exception as e:  # noqa: BLE001 - a crashing attempt is a record, not a lost run
         diverged = isinstance(e, SimulationDiverged)
         res = AttemptResult(outcome="diverged" if diverged else "error", message=f"{type(e).__name__}: {e}")

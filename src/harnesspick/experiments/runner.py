@@ -68,6 +68,14 @@ def _start_video(cell: Any, path: Path) -> Any:
         return None
 
 
+def _start_recording(cell: Any, path: Path, method: Any) -> Any:
+    """A Rerun recording of the next attempt (:mod:`harnesspick.experiments.rerun_recording`); raises
+    :class:`~harnesspick.experiments.rerun_recording.RerunMissing` without rerun-sdk."""
+    from harnesspick.experiments.rerun_recording import AttemptRecording
+
+    return AttemptRecording(path, cell, method)
+
+
 def check_poses(cell: Any, cfg: PolicyConfig) -> None:
     """Raise :class:`CellPosesMismatch` naming each field where the cell's ``poses`` differ from ``cfg.poses``."""
     fixed = cell.poses
@@ -86,12 +94,14 @@ def run_attempts(
     task: Task = "standard", cfg: PolicyConfig | None = None, cache_dir: str | Path | None = None,
     on_record: Callable[[dict, AttemptResult | None], None] | None = None, plot_dir: str | Path | None = None,
     cell_factory: Callable[..., Any] | None = None, video_dir: str | Path | None = None, cell_cfg: Any = None,
+    rerun_dir: str | Path | None = None,
 ) -> list[dict]:
     """Run attempts 0..n-1 of a registered method, appending records to the JSONL ``out``; resume if it exists.
 
     ``on_record(record, result)`` is called per attempt (``result`` None for ones read back on resume); with
     ``plot_dir`` a force plot ``attempt_XXX.png`` is written per attempt, with ``video_dir`` a video
-    ``attempt_XXX.mp4`` (skipped, with a warning, where no offscreen OpenGL is available). ``cell_cfg`` (a
+    ``attempt_XXX.mp4`` (skipped, with a warning, where no offscreen OpenGL is available), with ``rerun_dir`` a Rerun
+    recording ``attempt_XXX.rrd`` (needs rerun-sdk, the ``viz`` extra: checked before anything runs). ``cell_cfg`` (a
     ``CellConfig``) configures the simulated cell, e.g. the standard task's reload (``fill.reload_mode``).
     ``cell_factory(harness, n_objects, bin_seed) -> Cell`` builds another cell instead (``cell_cfg`` is then only
     recorded in the run's settings, and the harness spec is not hashed); every cell it builds must have the poses
@@ -113,6 +123,10 @@ def run_attempts(
             raise
         return c
 
+    if rerun_dir is not None:
+        from harnesspick.experiments.rerun_recording import import_rerun
+
+        import_rerun()  # refused now, not after the first attempt
     out = Path(out)
     done = check_run(out, method_name, task, harness, n_objects, seed, cfg, cell_cfg, sim=cell_factory is None)
     method = make_method(method_name, cfg)
@@ -145,9 +159,15 @@ def run_attempts(
             cell = make_cell(harness, n_objects, bin_seed)
         meta = {"task": task, "harness": harness, "n_objects": n_objects, "bin_seed": bin_seed}
         video = _start_video(cell, Path(video_dir) / f"attempt_{i:03d}.mp4") if video_dir is not None else None
+        recording = (_start_recording(cell, Path(rerun_dir) / f"attempt_{i:03d}.rrd", method)
+                     if rerun_dir is not None else None)
         before_state = cell.get_state() if task == "emptying" else None
         try:
-            rec, res = attempt_record(method, cell, i, meta)
+            rec, res = attempt_record(method, cell, i, meta, watcher=recording)
+        except BaseException:
+            if recording is not None:
+                recording.abandon()
+            raise
         finally:
             if video is not None:
                 video_path = video.close()
@@ -162,6 +182,8 @@ def run_attempts(
                             f_fail=rec["thresholds_after"]["f_fail"],
                             title=f"{method_name} attempt {i}: {rec['outcome']}, n_goal {n_goal}")
             rec["force_plot"] = str(pth)
+        if recording is not None:
+            rec["rerun"] = str(recording.close(rec, res))
         diverged = rec["outcome"] == "diverged"
         if task == "standard":
             if diverged:  # MuJoCo reset the state: the bin cannot go on; the next attempt gets a fresh one
