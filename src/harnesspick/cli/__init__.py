@@ -9,7 +9,7 @@ app = typer.Typer(help="harnesspick: closed-loop bin picking of entangled wire h
 
 def _register() -> None:
     # Each module adds its commands to ``app`` at import time.
-    from harnesspick.cli import commands_bins, commands_fge, commands_pick, commands_sim  # noqa: F401
+    from harnesspick.cli import commands_bins, commands_fge, commands_pick, commands_sim, commands_view  # noqa: F401
 
 
 def main() -> None:

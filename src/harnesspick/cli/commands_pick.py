@@ -17,12 +17,13 @@ console = Console()
 
 def run_and_report(
     method: str, attempts: int, *, harness: str, n: int, seed: int, task: str, cfg, out: Path, video: bool = False,
-    cell_cfg=None, cell_factory=None,
+    cell_cfg=None, cell_factory=None, rerun: bool = False,
 ) -> dict:
     """Run (or resume) attempts with a progress bar, print a line per attempt, a table and a summary; return it.
     Raises :class:`~harnesspick.experiments.run_settings.RunSettingsMismatch` before anything runs if ``out`` holds a
     run with other settings. ``cell_factory(harness, n, seed) -> Cell``: another cell than the simulated one
-    (``cell_cfg`` is then what the run's settings record of it)."""
+    (``cell_cfg`` is then what the run's settings record of it). ``rerun``: also a Rerun recording per attempt
+    (``attempt_XXX.rrd``; check :func:`require_rerun` first)."""
     from harnesspick.experiments.run_settings import check_run
     from harnesspick.experiments.runner import run_attempts
     from harnesspick.experiments.summary import summarize
@@ -51,7 +52,7 @@ def run_and_report(
 
         records = run_attempts(method, attempts, jsonl, harness=harness, n_objects=n, seed=seed, task=task,  # type: ignore[arg-type]
                                cfg=cfg, on_record=on_record, plot_dir=out, video_dir=out if video else None,
-                               cell_cfg=cell_cfg, cell_factory=cell_factory)
+                               cell_cfg=cell_cfg, cell_factory=cell_factory, rerun_dir=out if rerun else None)
     console.print(table)
     s = summarize(records)
     lo, hi = s["success_ci95"]
@@ -69,6 +70,9 @@ def run_and_report(
     videos = " and videos attempt_*.mp4" if video and any("video" in r for r in records) else ""
     console.print(f"records: {jsonl}; force plots: {out}/attempt_*.png{videos}; summary: {out}/summary.json; "
                   f"threshold tuning: {out}/tuning.png")
+    rrds = [r["rerun"] for r in records if "rerun" in r]
+    if rrds:
+        console.print(f"Rerun recordings: {out}/attempt_*.rrd (open one: harnesspick view {rrds[0]})")
     return s
 
 
@@ -125,6 +129,16 @@ def load_cell_backend(backend: str, cell: Path | None, reload: str | None):
     return factory, cell_config
 
 
+def require_rerun() -> None:
+    """A BadParameter for ``--rerun`` naming the install command when rerun-sdk is missing."""
+    from harnesspick.experiments.rerun_recording import RerunMissing, import_rerun
+
+    try:
+        import_rerun()
+    except RerunMissing as e:
+        raise typer.BadParameter(str(e), param_hint="'--rerun'") from None
+
+
 def check_harness(harness: str) -> None:
     """A BadParameter naming the problem when ``harness`` is neither a preset nor a valid harness file."""
     from harnesspick.sim.harness import get_harness_spec
@@ -164,6 +178,9 @@ def pick_command(
         None, help="output folder: attempts.jsonl, its run settings, force plots (by default runs/pick/<method>-<task>-"
         "<harness><n>-seed<seed>); rerunning into it resumes the run, with other settings is refused"),
     video: bool = typer.Option(False, help="also write a video per attempt (attempt_XXX.mp4, ~0.1 s per frame)"),
+    rerun: bool = typer.Option(
+        False, "--rerun", help="also write a Rerun recording per attempt (attempt_XXX.rrd: the cell in 3D, depth map"
+        " and FGE candidates, wrist force, primitives, outcome; open with harnesspick view); needs the viz extra"),
 ) -> None:
     """Run attempts (resuming an interrupted run in the same folder), print outcomes, write records and plots."""
     from harnesspick.experiments.run_settings import RunSettingsMismatch
@@ -178,6 +195,8 @@ def pick_command(
         raise typer.BadParameter(str(e), param_hint="'--method'") from None
     if task not in TASKS:
         raise typer.BadParameter(f"task must be one of {', '.join(TASKS)}, got {task!r}")
+    if rerun:
+        require_rerun()
     cell_factory = None  # the simulated cell: run_attempts builds it from cell_cfg
     if cell_backend == "sim":
         check_harness(harness)
@@ -194,7 +213,7 @@ def pick_command(
     out = out or default_out(method, task, harness, n, seed, cell, cell_backend)
     try:
         run_and_report(method, attempts, harness=harness, n=n, seed=seed, task=task, cfg=cfg, out=out, video=video,
-                       cell_cfg=cell_cfg, cell_factory=cell_factory)
+                       cell_cfg=cell_cfg, cell_factory=cell_factory, rerun=rerun)
     except (RunSettingsMismatch, CellPosesMismatch) as e:  # refused before any attempt ran
         console.print(f"[red]error:[/red] {e}")
         raise typer.Exit(2) from None

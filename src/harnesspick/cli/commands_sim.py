@@ -28,16 +28,24 @@ def demo_command(
     f_stop: float | None = typer.Option(None, help="with --lift-only: stop the lift when Fz exceeds this (N; default:"
                                         " the policy config's initial F_stop)"),
     cell_file: Path | None = typer.Option(None, "--cell", help="simulated cell config YAML/JSON (as for pick --cell)"),
+    rerun: bool = typer.Option(
+        False, "--rerun", help="also write a Rerun recording per attempt (attempt_XXX.rrd; open with harnesspick"
+        " view); needs the viz extra"),
 ) -> None:
     """Load the bin (shipped with the package, or poured once and cached), then pick from it: one closed-loop attempt
     (Ours-G unless --method), or -N of them one after the other (the Emptying task), with the FGE grasps of the
     first view, force plots and videos."""
-    from harnesspick.cli.commands_pick import check_harness, load_configs
+    from harnesspick.cli.commands_pick import check_harness, load_configs, require_rerun
     from harnesspick.policy.methods import available_methods
     from harnesspick.sim.cell import SimCell
 
     if method not in available_methods():
         raise typer.BadParameter(f"unknown method {method!r}; available: {', '.join(available_methods())}")
+    if rerun and lift_only:
+        raise typer.BadParameter("Rerun recordings are of closed-loop attempts; --lift-only writes attempt.json and"
+                                 " force.png only", param_hint="'--rerun'")
+    if rerun:
+        require_rerun()
     check_harness(harness)
     policy_cfg, cell_cfg = load_configs(None, "paper", cell_file, None)
     t0 = time.perf_counter()
@@ -59,7 +67,7 @@ def demo_command(
     discard_run(out / "attempts.jsonl")  # a demo starts afresh
 
     run_and_report(method, attempts, harness=harness, n=n, seed=seed, task="emptying", cfg=policy_cfg, out=out,
-                   video=video, cell_cfg=cell_cfg)
+                   video=video, cell_cfg=cell_cfg, rerun=rerun)
     console.print(f"first view's FGE grasps: {out}/grasps.png ({time.perf_counter() - t0:.1f} s in all)")
 
 
