@@ -19,8 +19,8 @@ import numpy as np
 from harnesspick.devices.interfaces import DepthCamera, DepthFrame
 from harnesspick.experiments.outcomes import TruthTracker, classify
 from harnesspick.policy.closed_loop import AttemptResult, Devices, Observer
-from harnesspick.primitives.base import PrimitiveLog
 from harnesspick.policy.methods import PickingMethod
+from harnesspick.primitives.base import PrimitiveLog
 from harnesspick.sim.engine import SimulationDiverged
 
 RECORD_VERSION = 1

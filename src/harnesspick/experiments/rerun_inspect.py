@@ -31,8 +31,8 @@ def read_recording(path: str | Path) -> dict[str, EntityContents]:
 
     try:
         chunks = list(RrdReader(str(path)).stream())
-    except Exception as e:  # noqa: BLE001 - Rerun's reader raises its own types for a bad file
-        raise ValueError(f"{path}: not a Rerun recording Rerun {import_rerun().__version__} can read: {e}") from None
+    except Exception as err:  # noqa: BLE001 - Rerun's reader raises its own types for a bad file
+        raise ValueError(f"{path}: not a Rerun recording Rerun {import_rerun().__version__} can read: {err}") from None
     out: dict[str, EntityContents] = {}
     for c in chunks:
         e = out.setdefault(c.entity_path, EntityContents(c.entity_path))

@@ -9,10 +9,11 @@ What it holds, on the timeline ``sim_time`` (simulated seconds):
   WAIST, with the depth camera (``world/waist/camera``: its pinhole and the depth map the policy saw, which the
   viewer also draws as points in 3D) and FGE's candidates (``world/waist/grasps``).
 * ``fge/...``: the policy's height map of the bin (brighter = higher, dark blue = no return; right in the image =
-  +x of WAIST, away from the robot, up = +y, the robot's left) with every FGE candidate in rank order: its two open finger rectangles and a
-  label ``#rank score fate`` (rank 1 = FGE's best); green the one grasped, red those tried and failed, grey those the pre-check skipped
-  (no motion), yellow those never tried. The candidates are FGE run again, with the method's own settings, on the
-  frame the policy captured (deterministic: the same candidates; a mismatch with the record is said in the log).
+  +x of WAIST, away from the robot, up = +y, the robot's left) with every FGE candidate in rank order: its two open
+  finger rectangles and a label ``#rank score fate`` (rank 1 = FGE's best); green the one grasped, red those tried
+  and failed, grey those the pre-check skipped (no motion), yellow those never tried. The candidates are FGE run
+  again, with the method's own settings, on the frame the policy captured (deterministic: the same candidates; a
+  mismatch with the record is said on the outcome page).
 * ``force/...``: the wrist force the policy read (gravity-compensated Fx, Fy, Fz, N) and its thresholds F_stop and
   F_fail, stepping where Algorithm 2 changed them (after a transport).
 * ``timeline/primitive``: which primitive ran when (a state lane; gaps are the policy holding still to read
@@ -229,8 +230,8 @@ class AttemptRecording:
 
     def _log_candidates(self, rec: Any, frame: DepthFrame, record: dict) -> list[str]:
         """FGE's candidates on the height map (2D) and in WAIST (3D), coloured by their fate in the attempt."""
-        from harnesspick.perception.fge_plot import depth_to_bgr, finger_boxes
         from harnesspick.perception.fge import HandModel
+        from harnesspick.perception.fge_plot import depth_to_bgr, finger_boxes
 
         rr = self.rr
         try:
@@ -304,7 +305,8 @@ class AttemptRecording:
     def _log_timeline(self, rec: Any, result: AttemptResult) -> None:
         rr = self.rr
         prev_end = self.t_start
-        starts, states = [], []
+        starts: list[float] = []
+        states: list[str | None] = []
         for p in result.primitives:
             start = float(p.forces[0].t) if p.forces else prev_end
             end = self.ends.get(id(p), float(p.forces[-1].t) if p.forces else start)
