@@ -153,7 +153,7 @@ class AttemptRecording:
         if self.frames:
             notes += self._log_candidates(rec, self.frames[0], record)
         self._log_force(rec, record, result, t_end)
-        self._log_timeline(rec, result)
+        self._log_timeline(rec, result, t_end)
         self._log_outcome(rec, record, t_end, notes)
         rec.flush()
         rec.disconnect()
@@ -288,13 +288,14 @@ class AttemptRecording:
         before, after = record.get("thresholds_before") or {}, record.get("thresholds_after") or {}
         if not before:
             return
-        # Algorithm 2 runs after each transport: its k-th event ends the k-th transport's reading of F_z^t.
-        transports = [self.ends.get(id(p), p.forces[-1].t if p.forces else t_end)
-                      for p in result.primitives if p.name == "transport"]
+        # Algorithm 2 runs after each transport, once F_z^t is read: drawn where the next primitive starts.
+        spans = self._spans(result.primitives, t_end)
+        updates = [spans[j + 1][0] if j + 1 < len(spans) else spans[j][1]
+                   for j, p in enumerate(result.primitives) if p.name == "transport"]
         events = record.get("tuning") or []
         for key, name in (("f_stop", "F_stop"), ("f_fail", "F_fail")):
             times, values = [self.t_start], [float(before[key])]
-            for t_k, ev in zip(transports, events, strict=False):
+            for t_k, ev in zip(updates, events, strict=False):
                 times += [t_k, t_k]
                 values += [values[-1], float(ev[key])]
             times.append(t_end)
@@ -302,15 +303,27 @@ class AttemptRecording:
             rec.send_columns(f"force/{name}", indexes=[self._time_column(times)],
                              columns=rr.Scalars.columns(scalars=np.array(values)))
 
-    def _log_timeline(self, rec: Any, result: AttemptResult) -> None:
+    def _spans(self, prims: list[PrimitiveLog], t_end: float) -> list[tuple[float, float]]:
+        """(start, end) simulated s of each primitive: its first force sample (else the previous one's end) to the
+        policy's observer call (else its last force sample, else the next one's start)."""
+        starts: list[float | None] = [float(p.forces[0].t) if p.forces else None for p in prims]
+        ends: list[float | None] = [self.ends.get(id(p), float(p.forces[-1].t) if p.forces else None) for p in prims]
+        out: list[tuple[float, float]] = []
+        prev = self.t_start
+        for j in range(len(prims)):
+            s0, e0 = starts[j], ends[j]
+            start = prev if s0 is None else s0
+            end = next((t for t in starts[j + 1:] if t is not None), t_end) if e0 is None else e0
+            prev = max(start, end)
+            out.append((start, prev))
+        return out
+
+    def _log_timeline(self, rec: Any, result: AttemptResult, t_end: float) -> None:
         rr = self.rr
         prev_end = self.t_start
         starts: list[float] = []
         states: list[str | None] = []
-        for p in result.primitives:
-            start = float(p.forces[0].t) if p.forces else prev_end
-            end = self.ends.get(id(p), float(p.forces[-1].t) if p.forces else start)
-            start = min(start, end)
+        for p, (start, end) in zip(result.primitives, self._spans(result.primitives, t_end), strict=True):
             if starts and start > prev_end + 1e-6:  # a pause between primitives (reading F_z^t, tuning)
                 starts.append(prev_end)
                 states.append(None)
@@ -322,9 +335,8 @@ class AttemptRecording:
             status = "ok" if p.ok else "not ok"
             if p.params.get("stopped"):
                 status += ", stopped by the force monitor"
-            rec.log("timeline/events", rr.TextLog(f"{p.name} ends ({status})" + (f": {p.message}" if p.message
-                                                  else ""), level=rr.TextLogLevel.INFO if p.ok else
-                                                  rr.TextLogLevel.WARN))
+            text = f"{p.name} ends ({status})" + (f": {p.message}" if p.message else "")
+            rec.log("timeline/events", rr.TextLog(text, level=rr.TextLogLevel.INFO if p.ok else rr.TextLogLevel.WARN))
             prev_end = end
         if starts:
             starts.append(prev_end)
