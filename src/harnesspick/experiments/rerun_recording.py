@@ -100,7 +100,7 @@ class AttemptRecording:
     """
 
     def __init__(self, path: str | Path, cell: Any, method: Any, *, pose_hz: float = 20.0, tolerance: float = 0.001,
-                 max_pose_mb: float = 48.0):
+                 max_pose_mb: float = 32.0):
         if not 0 < pose_hz <= 50:
             raise ValueError(f"pose_hz must be in (0, 50] Hz, got {pose_hz}")
         self.rr = import_rerun()

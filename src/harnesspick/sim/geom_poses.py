@@ -67,7 +67,7 @@ class GeomPoseSampler:
     """Samples the world poses of geom groups on ``sim`` at ``rate_hz`` until :meth:`close` (see the module doc)."""
 
     def __init__(self, sim: Simulation, groups: dict[str, np.ndarray], *, rate_hz: float = 20.0,
-                 tolerance: float = 0.001, max_bytes: int = 48 * 2**20):
+                 tolerance: float = 0.001, max_bytes: int = 32 * 2**20):
         if not 0 < rate_hz <= 1.0 / sim.timestep:
             raise ValueError(f"rate_hz must be in (0, {1.0 / sim.timestep:.0f}] (the physics rate), got {rate_hz}")
         if tolerance < 0:
