@@ -2,12 +2,12 @@
 
 What it holds, on the timeline ``sim_time`` (simulated seconds):
 
-* ``world/...``: the cell in 3D, world frame (z up, metres): the bins (fixed), the robot's geoms (boxes, capsules,
-  cylinders, as the simulation has them) and every harness (its link capsules and its connector and clip boxes,
-  one colour per harness), from a :class:`~harnesspick.sim.geom_poses.GeomPoseSampler` on the simulation (at most
-  ``pose_hz``, a group kept only when it moved more than ``tolerance``); ``world/waist`` is the robot's base frame
-  WAIST, with the depth camera (``world/waist/camera``: its pinhole and the depth map the policy saw, which the
-  viewer also draws as points in 3D) and FGE's candidates (``world/waist/grasps``).
+* ``world/...``: the cell in 3D, world frame (z up, metres): the bins (fixed, as wireframes), the robot's geoms
+  (boxes, capsules, cylinders, as the simulation has them) and every harness (its link capsules and its connector
+  and clip boxes, one colour per harness), from a :class:`~harnesspick.sim.geom_poses.GeomPoseSampler` on the
+  simulation (at most ``pose_hz``, a group kept only when it moved more than ``tolerance``); ``world/waist`` is the
+  robot's base frame WAIST, with the depth camera (``world/waist/camera``: its pinhole and the depth map the policy
+  saw, which the viewer also draws as points in 3D) and FGE's candidates (``world/waist/grasps``).
 * ``fge/...``: the policy's height map of the bin (brighter = higher, dark blue = no return; right in the image =
   +x of WAIST, away from the robot, up = +y, the robot's left) with every FGE candidate in rank order: its two open
   finger rectangles and a label ``#rank score fate`` (rank 1 = FGE's best); green the one grasped, red those tried
@@ -174,9 +174,9 @@ class AttemptRecording:
         fixed = self.fixed_geoms
         if fixed.size:
             q = _xyzw(np.array([_geom_quat(m, d, g) for g in fixed]))
+            colours = (m.geom_rgba[fixed] * 255).astype(np.uint8)  # wireframes (Rerun's default): the pile shows
             rec.log("world/bins", rr.Boxes3D(centers=d.geom_xpos[fixed], half_sizes=m.geom_size[fixed],
-                                             quaternions=q, colors=(m.geom_rgba[fixed] * 255).astype(np.uint8),
-                                             fill_mode="solid"), static=True)
+                                             quaternions=q, colors=colours), static=True)
         assert self.sampler is not None
         for grp in self.sampler.groups:
             harness = int(grp.name.split("/h")[1]) if grp.name.startswith("harnesses/") else None
