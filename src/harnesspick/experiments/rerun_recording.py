@@ -139,7 +139,7 @@ class AttemptRecording:
             self.sampler.close()
         t_end = float(self.cell.time)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        rec = rr.RecordingStream("harnesspick", recording_id=f"{record.get('method')}-attempt{record['attempt']}")
+        rec = rr.RecordingStream("harnesspick")  # a random recording id: two files opened together stay apart
         rec.save(self.path, default_blueprint=self._blueprint())
         rr.set_log_time_enabled(False, recording=rec)
         rr.set_log_tick_enabled(False, recording=rec)
