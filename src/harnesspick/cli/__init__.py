@@ -20,6 +20,7 @@ def _register() -> None:
         commands_fge,
         commands_pick,
         commands_sim,
+        commands_view,
     )
 
 
