@@ -487,9 +487,9 @@ class ClosedLoop:
         rc = c.regrasp
         assert d.support is not None and d.support_gripper is not None
         lift_pos = np.array([*c.poses.lift_xy, c.poses.lift_height])
-        log = a.record(regrasp(d.main, d.main_gripper, d.support, d.support_gripper, d.ft, rc,
-                               f_max=c.thresholds.f_max))
-        r.n_regrasp += 1
+        done = regrasp(d.main, d.main_gripper, d.support, d.support_gripper, d.ft, rc, f_max=c.thresholds.f_max)
+        r.n_regrasp += 1  # counted before the record, which ends the attempt on a safety abort
+        log = a.record(done)
         if not log.ok:
             a.decide(f"regrasp failed: {log.message}")
             if not a.holding():
