@@ -142,7 +142,7 @@ def test_the_grasp_picture_has_a_title_a_legend_and_a_height_colour_bar(tmp_path
     grasps = detect_grasps(hm).grasps
     fig = grasp_figure(hm, grasps, title="FGE on a synthetic bin")
     image_ax, bar_ax = fig.axes
-    assert image_ax.get_title() == "FGE on a synthetic bin"
+    assert fig.get_suptitle() == "FGE on a synthetic bin"
     bar_label = bar_ax.get_ylabel()
     assert "mm" in bar_label and "higher" in bar_label  # unit and direction
     lo, hi = bar_ax.get_ylim()

@@ -9,6 +9,7 @@ figure that stands alone: a title, a legend and a colour bar of the height (brig
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -163,7 +164,10 @@ def grasp_figure(
     ax.set_ylabel("v (px)", fontsize=8)
     ax.tick_params(labelsize=7)
     n = len(grasps)
-    ax.set_title(title or f"FGE grasps: the {n} best of the depth map, ranked by graspability", fontsize=9)
+    text = title or f"FGE grasps: the {n} best of the depth map, ranked by graspability"
+    # over the whole figure, wrapped to its width (the image alone may be narrower than the title)
+    fig.suptitle(textwrap.fill(text, width=max(20, int(fig_w * 100 / 6.5))), fontsize=9,
+                 y=1 - 0.06 / fig_h, va="top")
     sm = plt.cm.ScalarMappable(norm=Normalize(lo * unit, hi * unit), cmap="gray")
     cax = fig.add_axes((ax.get_position().x1 + 0.15 / fig.get_figwidth(), ax.get_position().y0,
                         0.18 / fig.get_figwidth(), ax.get_position().height))
