@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from harnesspick.experiments.runner import run_attempts
-from harnesspick.experiments.summary import summarize
+from harnesspick.experiments.summary import summarize, wilson_interval
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO / ".." / "shared" / "data" / "real"
@@ -78,15 +78,9 @@ ROWS = (
 )
 
 
-def wilson(k: int, n: int, z: float = 1.96) -> list[float]:
-    """The 95 % Wilson score interval of k successes in n."""
-    if n == 0:
-        return [float("nan"), float("nan")]
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return [round(max(0.0, float(c - h)), 3), round(min(1.0, float(c + h)), 3)]
+def wilson(k: int, n: int) -> list[float]:
+    """The 95 % Wilson score interval of k successes in n, rounded for the table."""
+    return [round(x, 3) for x in wilson_interval(k, n)]
 
 
 def run_unit(row: Row, seed: int, attempts: int, out_dir: str, cell_file: str | None) -> dict:
@@ -152,19 +146,13 @@ def real_lift_forces() -> list[dict] | None:
     if not folder.is_dir():
         return None
     sys.path.insert(0, str(Path(__file__).parent))
-    from bench_stop_rule import _robot_zeroed_fz, real_table  # the lift phase as defined there
+    from bench_stop_rule import real_lift_phases  # the lift phase as defined there
 
-    from harnesspick.signals.recordings import load_recordings, recording_files
-
-    rows = {r["stream"]: r for r in real_table(folder, F_HIGH)}
     out = []
-    for path in recording_files(folder):
-        for rec in load_recordings(path):
-            fz, _ = _robot_zeroed_fz(rec)
-            t = rec.t
-            sel = t <= rows[rec.name]["lift_end_s"]
-            tt, ff = t[sel], fz[sel]
-            out.append({"peak_fz": float(ff.max()), "above_s": float(np.diff(tt)[ff[1:] > F_HIGH].sum())})
+    for _, t, fz, _, lift_end, _ in real_lift_phases(folder):
+        sel = t <= lift_end
+        tt, ff = t[sel], fz[sel]
+        out.append({"peak_fz": float(ff.max()), "above_s": float(np.diff(tt)[ff[1:] > F_HIGH].sum())})
     return out
 
 

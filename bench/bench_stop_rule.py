@@ -79,32 +79,38 @@ def _robot_zeroed_fz(rec: ForceRecording) -> tuple[np.ndarray, str]:
     return force[:, 2], "F0_reset"
 
 
-def real_table(folder: Path, f_stop: float) -> list[dict]:
-    """One row per stream: the lift stop and each rule's firings (module docstring, (a))."""
-    rows = []
+def real_lift_phases(folder: Path):
+    """Per recorded stream: (recording, t, Fz zeroed as the robot did, which zero, the lift phase's end, the recorded
+    lift stop or None) (module docstring, (a))."""
     for path in recording_files(folder):
         for rec in load_recordings(path):
             fz, zero = _robot_zeroed_fz(rec)
             t = rec.t
             ls = first_stop(t, fz, ORIGINAL_F_STOP, "median9_mean10")
             t_ls = ls.t if ls is not None else None
-            lift_end = (t_ls + HOLD_S) if t_ls is not None else t[0] + PLANNED_LIFT_S
-            hold = fz[(t > t_ls) & (t <= t_ls + HOLD_S)] if t_ls is not None else fz[(t > lift_end - HOLD_S)
-                                                                                     & (t <= lift_end)]
-            row = {"stream": rec.name, "zero": zero, "n": len(rec), "lift_stop_s": t_ls, "lift_end_s": lift_end,
-                   "hold_fz": round(float(np.median(hold)), 2) if hold.size else None, "rules": {}}
-            for rule in RULES:
-                c = first_stop(t, fz, f_stop, rule)
-                c2 = first_stop(t, fz, ORIGINAL_F_STOP, rule)
-                row["rules"][rule] = {
-                    "fires": c is not None,
-                    "t": None if c is None else round(c.t, 2),
-                    "value": None if c is None else round(c.value, 2),
-                    "in_lift": c is not None and c.t <= lift_end,
-                    "vs_lift_stop_s": None if c is None or t_ls is None else round(c.t - t_ls, 2),
-                    "at_2N_vs_lift_stop_s": None if c2 is None or t_ls is None else round(c2.t - t_ls, 2),
-                }
-            rows.append(row)
+            yield rec, t, fz, zero, ((t_ls + HOLD_S) if t_ls is not None else t[0] + PLANNED_LIFT_S), t_ls
+
+
+def real_table(folder: Path, f_stop: float) -> list[dict]:
+    """One row per stream: the lift stop and each rule's firings (module docstring, (a))."""
+    rows = []
+    for rec, t, fz, zero, lift_end, t_ls in real_lift_phases(folder):
+        hold = fz[(t > t_ls) & (t <= t_ls + HOLD_S)] if t_ls is not None else fz[(t > lift_end - HOLD_S)
+                                                                                 & (t <= lift_end)]
+        row = {"stream": rec.name, "zero": zero, "n": len(rec), "lift_stop_s": t_ls, "lift_end_s": lift_end,
+               "hold_fz": round(float(np.median(hold)), 2) if hold.size else None, "rules": {}}
+        for rule in RULES:
+            c = first_stop(t, fz, f_stop, rule)
+            c2 = first_stop(t, fz, ORIGINAL_F_STOP, rule)
+            row["rules"][rule] = {
+                "fires": c is not None,
+                "t": None if c is None else round(c.t, 2),
+                "value": None if c is None else round(c.value, 2),
+                "in_lift": c is not None and c.t <= lift_end,
+                "vs_lift_stop_s": None if c is None or t_ls is None else round(c.t - t_ls, 2),
+                "at_2N_vs_lift_stop_s": None if c2 is None or t_ls is None else round(c2.t - t_ls, 2),
+            }
+        rows.append(row)
     return rows
 
 

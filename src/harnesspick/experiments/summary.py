@@ -3,6 +3,16 @@
 from __future__ import annotations
 
 
+def wilson_interval(k: int, n: int) -> tuple[float, float]:
+    """The 95 % Wilson score interval of k successes in n (NaN, NaN for n = 0)."""
+    if n == 0:
+        return float("nan"), float("nan")
+    from scipy.stats import binomtest
+
+    w = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return float(w.low), float(w.high)
+
+
 def summarize(records: list[dict]) -> dict:
     """Success rate with its 95 % Wilson score interval (30 attempts at 73 % span 56-86 %), failure modes and
     primitive counts of a set of records. Records without ground truth (``"truth": null``, a real cell) count in
@@ -16,12 +26,7 @@ def summarize(records: list[dict]) -> dict:
         m = r["truth"]["failure_mode"]
         if m:
             modes[m] = modes.get(m, 0) + 1
-    ci = [float("nan"), float("nan")]
-    if n:
-        from scipy.stats import binomtest
-
-        w = binomtest(ok, n).proportion_ci(confidence_level=0.95, method="wilson")
-        ci = [float(w.low), float(w.high)]
+    ci = list(wilson_interval(ok, n))
     out = {"attempts": n_all, "successes": ok, "success_rate": ok / n if n else float("nan"), "success_ci95": ci,
            "failure_modes": modes, "swings": sum(r["n_swing"] for r in records),
            "regrasps": sum(r["n_regrasp"] for r in records), "circles": sum(r["n_circle"] for r in records)}
