@@ -185,4 +185,6 @@ def test_an_interlocked_ring_bin_starts_clear_settles_in_the_bin_and_stays_linke
     assert re.stats["recipe"] == recipe(cfg) and re.stats["reload_seed"] == 7
     assert re.rest_seed == sb.rest_seed == 0 and re.seed == sb.seed
     assert not all(np.array_equal(re.qpos[k], sb.qpos[k]) for k in sb.qpos)  # a new pile, not the old one
-    assert SimCell(re).truth.locations() == ["main_bin"] * 4
+    refilled = SimCell(re)
+    assert refilled.truth.locations() == ["main_bin"] * 4
+    refilled.close()
