@@ -4,12 +4,20 @@ For each seed (a single harness, medium by default, settled in the main bin) and
 trunk, the main arm grasps that link (ground-truth grasp, for the measurement only), lifts it clear of the bin, and runs
 ``harnesspick.primitives.regrasp.regrasp``. A case counts as moved toward the middle when the main gripper holds
 the harness afterwards at a trunk link at least two links closer to the middle than before. Prints one line per
-case and ends with one JSON line: {"regrasp_toward_middle": k, "regrasp_cases": n, "regrasp_rate": k / n, ...}.
+case and ends with one JSON line: {"regrasp_success_medium": k / n, "regrasp_toward_middle": k, "cases": n,
+"setup_failures": ..., ...} (``_long`` with ``--harness long``).
 
-    python bench/bench_regrasp.py [--seeds 0 1 2 3] [--links 1 2 13] [--no-search] [--harness long]
-                                  [--set support_depth=0.08 --set close_on_contact=false] [--jobs 2]
+A case is set up reliably: when the asked link's grasp or lift fails (a wall, the arm's reach), its neighbours on the
+same end and the other wrist yaw are tried (``setup_tries`` says which). A case that still cannot be set up counts as
+a failure in ``regrasp_success_*`` and is reported beside it (``setup_failures``); ``regrasp_rate_of_set_up`` leaves
+those out. By default the regrasp aims first at the cable the hand-over camera sees (``support_on_seen_cable``,
+``main_on_seen_cable``: how often that grasp held), with the force-guided search as the fallback.
 
-``--no-search`` runs the approaches unguarded at one offset (the search disabled), for comparison. ``--set`` overrides
+    python bench/bench_regrasp.py [--seeds 0 .. 7] [--links 1 2 12 13] [--no-vision] [--no-search]
+                                  [--harness long] [--set support_depth=0.08 --set close_on_contact=false] [--jobs 2]
+
+``--no-vision`` runs the force-guided search alone (the regrasp before the hand-over camera); ``--no-search`` runs
+the approaches unguarded at one offset (the search disabled), for comparison. ``--set`` overrides
 a field of the policy's ``RegraspConfig`` (a number, true/false, or a comma-separated tuple); ``--jobs`` runs cases in
 parallel processes (one simulation per core).
 """
@@ -22,15 +30,20 @@ import tempfile
 import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import numpy as np
 from _overrides import parse_override
+from scipy.spatial.transform import Rotation
 
+from harnesspick.devices.interfaces import Pose, as_rotation, as_wxyz
+from harnesspick.perception.hanging_cable import HangingCableLocator
 from harnesspick.policy.config import PolicyConfig
 from harnesspick.primitives.pick import grasp
 from harnesspick.primitives.regrasp import regrasp
 from harnesspick.primitives.transport import lift_monitored
 from harnesspick.sim.cell import SimCell
+from harnesspick.sim.harness import get_harness_spec
 from harnesspick.sim.oracle import grasp_pose_on_link, safe_height
 
 
@@ -45,36 +58,68 @@ def held_link(cell: SimCell, trunk: list[int]) -> int | None:
     return int(np.argmin([np.linalg.norm(cell.sim.data.xipos[t] - tcp) for t in trunk]))
 
 
+def setup_links(link: int, n_links: int) -> list[int]:
+    """Trunk links tried, in order, to set a case up: the asked one, then its neighbours, all within two links of
+    the same end (an end grasp: the regrasp must have room to move toward the middle)."""
+    mid = (n_links - 1) / 2
+    end = 0 if link < mid else n_links - 1
+    side = [k for k in (link, link + 1, link - 1, link + 2, link - 2) if 0 <= k < n_links]
+    return [k for k in dict.fromkeys(side) if abs(k - end) <= 2]
+
+
+def _flipped(pose: Pose) -> Pose:
+    """The same grasp with the jaws turned by pi about the vertical (the other wrist yaw)."""
+    r = as_rotation(pose.quaternion) * Rotation.from_euler("z", np.pi)
+    return Pose(pose.position, as_wxyz(r))
+
+
 def run_case(seed: int, link: int, cache: str, search: bool, harness: str = "medium",
-             overrides: dict | None = None) -> dict:
+             overrides: dict | None = None, vision: bool = True) -> dict:
     cell = SimCell.create(harness, n=1, seed=seed, cache_dir=cache)
     m = cell.sim.model
     trunk = [b for b in cell.truth.body_ids[0] if m.body(b).name.startswith("h0_t")]
-    out: dict = {"seed": seed, "link": link}
-    ft = cell.wrist_ft  # gravity-compensated, as the policy reads it (the lift tilts the hand)
+    out: dict = {"seed": seed, "link": link, "vision": vision}
     cfg = PolicyConfig()
     f_max = cfg.thresholds.f_max
-    g = grasp(cell.robot.right, cell.robot.right_gripper, ft, grasp_pose_on_link(cell, trunk[link]),
-              safe_height(cell), f_max=f_max)
     lay = cell.cfg.layout  # the policy's lift pose
-    lift = lift_monitored(cell.robot.right, ft, lay.lift_point[2], None, f_max, cfg.loop.lift_speed,
-                          via_height=safe_height(cell),
-                          then=lay.lift_point, tilt=lay.lift_tilt)
-    before = held_link(cell, trunk)
-    if not (g.ok and lift.ok) or before is None:
-        out.update(result="setup failed (grasp or lift)", counted=False)
+    before = None
+    tried = []
+    for k in setup_links(link, len(trunk)):  # an end grasp that holds: the asked link, else a neighbour
+        for flip in (False, True):
+            cell.reset()
+            ft = cell.wrist_ft  # gravity-compensated, as the policy reads it (the lift tilts the hand)
+            pose = grasp_pose_on_link(cell, trunk[k])
+            g = grasp(cell.robot.right, cell.robot.right_gripper, ft, _flipped(pose) if flip else pose,
+                      safe_height(cell), f_max=f_max)
+            lift = lift_monitored(cell.robot.right, ft, lay.lift_point[2], None, f_max, cfg.loop.lift_speed,
+                                  via_height=safe_height(cell), then=lay.lift_point, tilt=lay.lift_tilt)
+            tried.append(f"link {k}{' flipped' if flip else ''}: " + ("ok" if g.ok and lift.ok else
+                                                                     (g.message if not g.ok else lift.message)))
+            before = held_link(cell, trunk) if g.ok and lift.ok else None
+            if before is not None and abs(before - k) <= 1:  # held where asked (not another part lying there)
+                break
+            before = None
+        if before is not None:
+            break
+    out["setup_tries"] = tried
+    if before is None:
+        out.update(result="setup failed (no end grasp that holds and lifts)", counted=False, moved=False)
         cell.close()
         return out
     kw = {} if search else {"search": (0.0,), "contact_force": 1e9, "approach_speed": 0.5}
     kw.update(overrides or {})
     t0 = time.perf_counter()
     rc = type(cfg.regrasp).model_validate({**cfg.regrasp.model_dump(), **kw})  # an unknown field is an error
+    locate = HangingCableLocator(cell.handover_camera) if vision and cell.handover_camera is not None else None
     log = regrasp(cell.robot.right, cell.robot.right_gripper, cell.robot.left, cell.robot.left_gripper, ft, rc,
-                  f_max=f_max)
+                  f_max=f_max, locate=locate)
     after = held_link(cell, trunk)
     mid = (len(trunk) - 1) / 2
     moved = after is not None and abs(after - mid) <= abs(before - mid) - 2
     out.update(counted=True, before=before, after=after, ok=log.ok, moved=moved, message=log.message,
+               support_target=log.params.get("support_target"), main_target=log.params.get("main_target"),
+               seen_support=log.params.get("seen_support"), seen_main=log.params.get("seen_main"),
+               steps=log.params.get("steps"),
                wall_s=round(time.perf_counter() - t0, 2), sim_s=round(sum(x.duration for x in log.motions), 1))
     out["result"] = "toward middle" if moved else ("regrasped, not toward the middle" if log.ok else log.message)
     cell.close()
@@ -83,30 +128,43 @@ def run_case(seed: int, link: int, cache: str, search: bool, harness: str = "med
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
-    ap.add_argument("--links", type=int, nargs="+", default=[1, 2, 13])
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(range(8)))
+    ap.add_argument("--links", type=int, nargs="+", default=None,
+                    help="starting trunk links (default: 1 and 2 from each end)")
     ap.add_argument("--no-search", action="store_true", help="unguarded approaches at one offset")
+    ap.add_argument("--no-vision", action="store_true", help="force-guided search only (no hand-over camera)")
     ap.add_argument("--harness", default="medium", help="harness preset (medium, long) or file")
     ap.add_argument("--set", dest="overrides", type=parse_override, action="append", default=[],
                     metavar="KEY=VALUE", help="override a RegraspConfig field")
     ap.add_argument("--jobs", type=int, default=1, help="parallel processes")
     a = ap.parse_args()
     overrides = dict(a.overrides)
-    cases = [(s, k) for s in a.seeds for k in a.links]
+    n_links = get_harness_spec(a.harness).trunk_links()
+    links = a.links if a.links is not None else [1, 2, n_links - 3, n_links - 2]
+    cases = [(s, k) for s in a.seeds for k in links]
+    t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as cache, ProcessPoolExecutor(max(1, a.jobs)) as pool:
-        futures = [pool.submit(run_case, s, k, cache, not a.no_search, a.harness, overrides) for s, k in cases]
+        futures = [pool.submit(run_case, s, k, cache, not a.no_search, a.harness, overrides, not a.no_vision)
+                   for s, k in cases]
         rows = []
         for (s, k), f in zip(cases, futures, strict=True):
             r = f.result()
             rows.append(r)
             print(f"seed {s} link {k:2d}: {r['result']}"
-                  + (f" (link {r['before']} -> {r['after']})" if r.get("counted") else ""), flush=True)
+                  + (f" (link {r['before']} -> {r['after']}; support: {r['support_target']}, main:"
+                     f" {r['main_target']})" if r.get("counted") else ""), flush=True)
     counted = [r for r in rows if r["counted"]]
     k = sum(r["moved"] for r in counted)
-    reasons = Counter(r["result"] for r in counted if not r["moved"])
-    print(json.dumps({"regrasp_toward_middle": k, "regrasp_cases": len(counted),
-                      "regrasp_rate": round(k / max(1, len(counted)), 3), "search": not a.no_search,
-                      "harness": a.harness, "overrides": overrides, "failures": dict(reasons)}))
+    reasons = Counter(r["result"] for r in rows if not r["moved"])
+    name = Path(a.harness).stem if a.harness.endswith((".yaml", ".yml", ".json")) else a.harness
+    print(json.dumps({
+        f"regrasp_success_{name}": round(k / max(1, len(rows)), 3), "regrasp_toward_middle": k,
+        "cases": len(rows), "setup_failures": len(rows) - len(counted),
+        "regrasp_rate_of_set_up": round(k / max(1, len(counted)), 3),
+        "support_on_seen_cable": sum(r.get("support_target") == "seen" for r in counted),
+        "main_on_seen_cable": sum(r.get("main_target") == "seen" for r in counted),
+        "vision": not a.no_vision, "search": not a.no_search, "harness": a.harness, "overrides": overrides,
+        "failures": dict(reasons), "wall_s": round(time.perf_counter() - t0, 1)}))
 
 
 if __name__ == "__main__":

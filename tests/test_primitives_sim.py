@@ -12,6 +12,7 @@ import pytest
 from harnesspick.devices.interfaces import Pose
 from harnesspick.experiments.records import read_records
 from harnesspick.experiments.runner import run_attempts
+from harnesspick.perception.hanging_cable import HangingCableLocator
 from harnesspick.policy.config import CellPoses, LoopConfig, RegraspConfig, ThresholdConfig
 from harnesspick.primitives.orientation import tilt_forward
 from harnesspick.primitives.pick import grasp
@@ -124,14 +125,14 @@ def test_lift_reaches_the_lift_pose_when_the_via_height_is_out_of_reach_straight
     cell.close()
 
 
-# One seeded case per preset, grasped one link from an end. The regrasp is a blind, force-guided search and does not
-# succeed every time: bench/bench_regrasp.py measures the rate over seeds and starting links (docs/closed-loop.md;
-# the medium case was seed 0 link 2 until the coiled preset, where that case is one of the failures; the long case was
-# seed 1 link 1 until the long preset got its fir-tree clips, which moved that lone harness out of the grasp's reach,
-# and is now the benchmark's first case that moves toward the middle, seed 0 link 1); these cases pin down that the
-# mechanism works end to end on each harness.
-@pytest.mark.parametrize(("harness", "seed", "link"), [("medium", 0, 1), ("long", 0, 1)])
-def test_regrasp_moves_the_grasp_toward_the_middle_of_the_harness(cache, harness, seed, link):
+# One seeded case per preset, grasped one link from an end, with the hand-over camera (the default regrasp) and
+# without it (the force-guided search alone). The regrasp does not succeed every time: bench/bench_regrasp.py measures
+# the rate over seeds and starting links (docs/closed-loop.md); these cases pin down that each path works end to end on
+# each harness (the medium case was seed 0 link 2 until the coiled preset; the long case seed 1 link 1 until the long
+# preset got its fir-tree clips, which moved that lone harness out of the grasp's reach).
+@pytest.mark.parametrize(("harness", "seed", "link", "vision"),
+                         [("medium", 0, 1, True), ("medium", 0, 1, False), ("long", 0, 1, True), ("long", 0, 1, False)])
+def test_regrasp_moves_the_grasp_toward_the_middle_of_the_harness(cache, harness, seed, link, vision):
     cell = SimCell.create(harness, n=1, seed=seed, cache_dir=cache)
     trunk = _trunk(cell)
     ft = cell.wrist_ft
@@ -153,13 +154,20 @@ def test_regrasp_moves_the_grasp_toward_the_middle_of_the_harness(cache, harness
 
     before = index_held()
     mid = (len(trunk) - 1) / 2
+    locate = HangingCableLocator(cell.handover_camera) if vision else None
     log = regrasp(cell.robot.right, cell.robot.right_gripper, cell.robot.left, cell.robot.left_gripper, ft,
-                  RegraspConfig(), f_max=F_MAX)
+                  RegraspConfig(), f_max=F_MAX, locate=locate)
     assert log.ok, log.params["steps"]
     after = index_held()
     assert abs(after - mid) < abs(before - mid) - 2, (before, after)
     assert cell.held("right") == [0] and not cell.robot.left_gripper.is_closed()
     assert {"score_a", "score_b", "kept"} <= set(log.params)
+    assert log.params["vision"] is vision
+    if vision:  # both grasps were planned on the cable the camera saw
+        assert log.params["support_target"] == "seen" and log.params["main_target"] == "seen", log.params["steps"]
+        assert log.params["seen_support"] is not None and log.params["seen_main"] is not None
+    else:
+        assert log.params["support_target"] != "seen" and "seen_support" not in log.params
     cell.close()
 
 

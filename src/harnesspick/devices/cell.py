@@ -5,7 +5,9 @@ with the same units and frames, and ``harnesspick pick --cell-backend package.mo
 policy and the same records. Three groups:
 
 * the device views the policy drives (:meth:`harnesspick.policy.closed_loop.Devices.of_cell` reads ``arms``,
-  ``grippers``, ``wrist_ft`` and ``chest``; the method captures from ``camera``) and the cell geometry it assumes
+  ``grippers``, ``wrist_ft`` and ``chest``; the method captures from ``camera``; a cell may also have a
+  ``handover_camera``, a :class:`~harnesspick.devices.interfaces.DepthCamera` that sees the harness hanging at the
+  regrasp's hand-over pose, read where present for the vision-guided regrasp) and the cell geometry it assumes
   (``poses``);
 * what the run loop (:func:`harnesspick.experiments.runner.run_attempts`) needs between attempts: a clock, a hold,
   the state to checkpoint and restore, and a way to refill the bin;

@@ -220,6 +220,7 @@ class DepthFrame:
 
 @runtime_checkable
 class DepthCamera(Protocol):
-    """A depth camera looking down at the main bin."""
+    """A depth camera: the cell's camera looking down at the main bin, or the side camera at the regrasp's hand-over
+    (``handover_camera``, optional in a cell)."""
 
     def capture(self) -> DepthFrame: ...

@@ -31,9 +31,10 @@ from typing import Any, Literal, get_args
 import numpy as np
 
 from harnesspick.devices.errors import DeviceError
-from harnesspick.devices.interfaces import Arm, Chest, ForceTorqueSensor, Gripper, Pose, WrenchSample
+from harnesspick.devices.interfaces import Arm, Chest, DepthCamera, ForceTorqueSensor, Gripper, Pose, WrenchSample
 from harnesspick.perception.depth_image import HeightMap
 from harnesspick.perception.descent_check import check_descent
+from harnesspick.perception.hanging_cable import HangingCableLocator
 from harnesspick.policy.config import PolicyConfig
 from harnesspick.policy.tuning import OnlineTuner
 from harnesspick.primitives.base import PrimitiveLog
@@ -80,6 +81,9 @@ class Devices:
     support_gripper: Gripper | None = None
     chest: Chest | None = None
     """The torso yaw joint, for a transport that turns the chest (``CellPoses.transport_chest_yaw``)."""
+    handover_camera: DepthCamera | None = None
+    """A depth camera that sees the harness hanging at the regrasp's hand-over pose (the vision-guided regrasp,
+    ``regrasp.vision``), or None: the regrasp searches by force alone."""
 
     @classmethod
     def of_cell(cls, cell: Any) -> Devices:
@@ -87,9 +91,10 @@ class Devices:
         ``grippers["right"]`` with ``wrist_ft`` as the main arm, ``arms["left"]`` / ``grippers["left"]`` (where the
         cell has them) as the support, and ``chest``. The simulated cell's ``wrist_ft`` is gravity-compensated with
         the hand's mass and centre of mass (``devices.gravity``), so Fz stays the vertical load while the lift tilts
-        the hand."""
+        the hand. ``handover_camera`` is optional in a cell (None where it has none)."""
         arms, grippers = cell.arms, cell.grippers
-        return cls(arms["right"], grippers["right"], cell.wrist_ft, arms.get("left"), grippers.get("left"), cell.chest)
+        return cls(arms["right"], grippers["right"], cell.wrist_ft, arms.get("left"), grippers.get("left"), cell.chest,
+                   getattr(cell, "handover_camera", None))
 
 
 Outcome = Literal[
@@ -487,7 +492,9 @@ class ClosedLoop:
         rc = c.regrasp
         assert d.support is not None and d.support_gripper is not None
         lift_pos = np.array([*c.poses.lift_xy, c.poses.lift_height])
-        done = regrasp(d.main, d.main_gripper, d.support, d.support_gripper, d.ft, rc, f_max=c.thresholds.f_max)
+        locate = HangingCableLocator(d.handover_camera) if rc.vision and d.handover_camera is not None else None
+        done = regrasp(d.main, d.main_gripper, d.support, d.support_gripper, d.ft, rc, f_max=c.thresholds.f_max,
+                       locate=locate)
         r.n_regrasp += 1  # counted before the record, which ends the attempt on a safety abort
         log = a.record(done)
         if not log.ok:

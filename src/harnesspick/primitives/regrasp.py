@@ -14,10 +14,13 @@ cell's reach):
 4. main opens and backs off along -x; support pulls up by ``pull``;
 5. main comes in below the support gripper (``main_below``) and closes;
 
-Steps 3 and 5 are force-guided searches: a curly cable does not hang straight below the gripper, so each approach
-runs slowly (``approach_speed``) under a :class:`ContactGuard` on the main wrist sensor (the main arm holds the
-cable in step 3 and touches it in step 5); when a finger meets the cable (the force changes by ``contact_force``)
-or the jaws close on nothing, the arm backs out and tries the next offset along its jaw axis (``search``).
+Steps 3 and 5 are guarded approaches: a curly cable does not hang straight below the gripper. With a ``locate``
+(a camera that sees the hanging cable: ``perception.hanging_cable``, ``cfg.vision``) each approach first goes where
+the cable is seen to cross its height, the jaws centred on it. Then, or without a sighting, a force-guided search:
+each approach runs slowly (``approach_speed``) under a :class:`ContactGuard` on the main wrist sensor (the main arm
+holds the cable in step 3 and touches it in step 5); when a finger meets the cable (the force changes by
+``contact_force``) or the jaws close on nothing, the arm backs out and tries the next offset along its jaw axis
+(``search``).
 ``bench/bench_regrasp.py`` measures how often this moves the grasp toward the middle (docs/closed-loop.md).
 6. support opens, retreats, returns to its start joints; main returns to its start joints (tool down), then to
    the end pose if given.
@@ -60,6 +63,8 @@ TOOL_DOWN = tool_frame((0, 0, -1), (1, 0, 0))
 
 
 Vec3 = tuple[float, float, float]
+CableLocator = Callable[[float, tuple[float, float]], "tuple[float, float] | None"]
+"""``locate(z, near_xy)``: the (x, y) where the hanging cable crosses height z near near_xy (WAIST, m), or None."""
 
 
 class RegraspConfig(ConfigModel):
@@ -90,6 +95,16 @@ class RegraspConfig(ConfigModel):
         True, description="a guarded approach that meets the cable closes there (False: backs out, next offset)"
     )
     approach_speed: float = Field(0.1, gt=0, le=1, description="speed scale of the guarded approaches")
+    vision: bool = Field(True, description="aim each approach first at the cable the hand-over camera sees (where the"
+                         " cell has one); the force-guided search stays the fallback")
+    seen_past: float = Field(0.01, ge=0, description="an approach aimed at a seen cable ends with the TCP this far past"
+                             " it (m): the TCP lies 9 mm behind the fingertips, so the cable sits 19 mm deep in the"
+                             " 25 mm pads")
+    seen_heights: tuple[float, ...] = Field((0.0, -0.03, -0.06), min_length=1, description="heights (m, from"
+                                            " support_below) the support looks for the cable at, in turn")
+    seen_behind_tips: float = Field(0.04, ge=0, description="a cable seen further than this behind the main"
+                                    " fingertips (m, along -x) lies under the main hand: looked for lower (the blind"
+                                    " search reaches 35 mm behind them)")
     speed: float = Field(0.5, gt=0, le=1)
     max_regrasps: int = Field(2, ge=0, description="regrasps per attempt at most")
     min_width: float = Field(0.002, ge=0, description="a closed gripper narrower than this holds nothing")
@@ -121,11 +136,12 @@ def still_wrench(arm: Arm, ft: ForceTorqueSensor, settle: float, window: float) 
 def regrasp(
     main: Arm, main_gripper: Gripper, support: Arm, support_gripper: Gripper, ft: ForceTorqueSensor,
     cfg: RegraspConfig, *, f_max: float, end_pose: Pose | None = None, tip_offset: float = 0.015,
-    main_depth: float = 0.02, metric: str = "mz",
+    main_depth: float = 0.02, metric: str = "mz", locate: CableLocator | None = None,
 ) -> PrimitiveLog:
     """Dual-arm regrasp with the settings of ``cfg``, |F| > ``f_max`` (N) aborting; returns a log whose ``ok`` says
     whether the main gripper holds something new. ``tip_offset`` (m): where the harness hangs ahead of the main TCP;
-    ``main_depth`` (m): how far past the cable the main's TCP goes; ``metric``: the torque test (module docstring)."""
+    ``main_depth`` (m): how far past the cable the main's TCP goes; ``metric``: the torque test (module docstring);
+    ``locate``: where the hanging cable crosses a height (used when ``cfg.vision``; None: force-guided only)."""
     handover, support_below, support_approach = cfg.handover, cfg.support_below, cfg.support_approach
     support_depth, pull, main_backoff, main_below = cfg.support_depth, cfg.pull, cfg.main_backoff, cfg.main_below
     speed, settle, window = cfg.speed, cfg.torque_settle, cfg.torque_window
@@ -135,7 +151,7 @@ def regrasp(
     params = {"handover": [float(x) for x in handover], "support_below": support_below, "pull": pull,
               "main_backoff": main_backoff, "main_below": main_below, "metric": metric, "speed": speed,
               "contact_force": contact_force, "search": [float(x) for x in search], "approach_speed": approach_speed,
-              "close_on_contact": close_on_contact}
+              "close_on_contact": close_on_contact, "vision": bool(cfg.vision and locate is not None)}
     log = PrimitiveLog("regrasp", params)
     guard = ForceGuard(ft, None, f_max).begin()
     support_home = np.asarray(support.joint_positions(), float)
@@ -165,19 +181,19 @@ def regrasp(
         return res.completed
 
     def search_grasp(label: str, arm: Arm, gripper: Gripper, q: np.ndarray, min_w: float,
-                     pre_at: Callable[[float], Sequence[float]], grasp_at: Callable[[float], Sequence[float]],
-                     ) -> tuple[bool, float, list[str]]:
-        """Guarded approach and close at each offset of ``search`` in turn: (grasped, offset, what each try met)."""
+                     targets: Sequence[tuple[str, Sequence[float], Sequence[float]]],
+                     ) -> tuple[bool, int, list[str]]:
+        """Guarded approach and close at each (tag, pre-grasp, grasp) target in turn: (grasped, index of the target
+        that grasped, what each try met)."""
         tries: list[str] = []
-        for k, off in enumerate(search):
-            pre, tag = pre_at(off), f"{off * 1000:+.0f} mm"
+        for k, (tag, pre, grasp_p) in enumerate(targets):
             if not go(arm, pre, q, f"{label} to pre-grasp ({tag})", k > 0):
                 tries.append(f"{tag}: cannot reach")
                 if guard.safety:
                     break
                 continue
             contact = ContactGuard(ft, contact_force)
-            if not go(arm, grasp_at(off), q, f"{label} in", True, contact):
+            if not go(arm, grasp_p, q, f"{label} in", True, contact):
                 if guard.safety:
                     tries.append(f"{tag}: safety")
                     break
@@ -188,12 +204,27 @@ def regrasp(
                 steps.append(f"{label} met the cable ({contact.reason}): closing there")
             gripper.close()
             if gripper.width() >= min_w:
-                return True, off, tries
+                return True, k, tries
             steps.append(f"{label} grasped nothing")
             tries.append(f"{tag}: {label} grasped nothing")
             gripper.open()
             go(arm, pre, q, f"{label} backs out", True)
-        return False, 0.0, tries
+        return False, -1, tries
+
+    use_vision = bool(cfg.vision and locate is not None)
+
+    def seen(label: str, z: float, near: Sequence[float]) -> tuple[float, float] | None:
+        """Where the camera sees the cable cross height ``z`` near ``near`` (None: not seen, or no camera)."""
+        if not use_vision:
+            return None
+        assert locate is not None
+        xy = locate(float(z), (float(near[0]), float(near[1])))
+        params.setdefault(f"seen_{label}", None)
+        if xy is not None:
+            params[f"seen_{label}"] = [round(float(v), 4) for v in xy] + [round(float(z), 4)]
+        steps.append(f"{label}: cable seen at " + ("nothing" if xy is None else f"({xy[0]:.3f}, {xy[1]:.3f})")
+                     + f" at z {z:.3f}")
+        return xy
 
     def retreat_support() -> None:
         support_gripper.open()
@@ -247,6 +278,8 @@ def regrasp(
     mp = np.asarray(main.tool_pose().position, float)
     # 3. support comes in below from the side and closes
     z_s = mp[2] - support_below
+    z_pull = z_s + pull  # where the pull ends, whatever height the support grasped at (lower, the main's wrist hits
+    # the main bin's wall at its regrasp)
     support_gripper.open()
     if support_via is not None:
         log.motions.append(support.move_joints(np.asarray(support_via, float), speed_scale=speed, monitor=guard))
@@ -255,22 +288,36 @@ def regrasp(
     # Force-guided search: a curly cable does not hang straight, so the support comes in at offsets along its jaw
     # axis (x) in turn; a finger that meets the cable shows on the main wrist (the main holds it), so it backs out.
     xs, ys = mp[0] + tip_offset, mp[1] - support_depth
-    got, off, tries = search_grasp("support", support, support_gripper, SUPPORT_HORIZONTAL, support_min_width,
-                                   lambda o: (xs + o, ys + support_approach + support_depth, z_s),
-                                   lambda o: (xs + o, ys, z_s))
+    targets = [(f"{o * 1000:+.0f} mm", (xs + o, ys + support_approach + support_depth, z_s), (xs + o, ys, z_s))
+               for o in search]
+    # the support comes in along -y to seen_past beyond the seen cable, jaws (along x) centred on it; a cable seen
+    # under the main hand's body (behind its fingertips) cannot be reached there, so lower heights are looked at
+    for dz in cfg.seen_heights if use_vision else ():
+        xy = seen("support", z_s + dz, (xs, mp[1]))
+        if xy is not None and xy[0] >= xs - cfg.seen_behind_tips:
+            z_s += dz
+            end = (xy[0], xy[1] - cfg.seen_past, z_s)
+            targets = [(t, (*p[:2], z_s), (*g[:2], z_s)) for t, p, g in targets]
+            targets.insert(0, ("seen", (end[0], end[1] + support_approach + support_depth, z_s), end))
+            break
+    got, k, tries = search_grasp("support", support, support_gripper, SUPPORT_HORIZONTAL, support_min_width,
+                                 targets)
     if not got:
         retreat_support()
         if guard.safety:
             return fail(f"safety: {guard.reason}", safety=True)
         return fail("support could not grasp below the main gripper (" + "; ".join(tries) + ")")
-    xs += off
-    steps.append(f"support closed at width {support_gripper.width() * 1000:.1f} mm (offset {off * 1000:+.0f} mm)")
+    params["support_target"] = targets[k][0]
+    # the pull ends at the sweep's end in y, over the grasp in x: the main then regrasps support_depth off its own
+    # hand-over line, where its arm reaches past the support's (straight up from a grasp on that line, it cannot)
+    xs = float(np.asarray(support.tool_pose().position, float)[0])
+    steps.append(f"support closed at width {support_gripper.width() * 1000:.1f} mm ({targets[k][0]})")
     # 4. main lets go and backs off; support pulls up
     main_gripper.open()
     q_main = main.tool_pose().quaternion
     if not go(main, mp - [main_backoff, 0, 0], q_main, "main backs off", True):
         return fail("main arm cannot back off")
-    if pull > 0 and not go(support, (xs, ys, z_s + pull), SUPPORT_HORIZONTAL, "support pulls up", True):
+    if pull > 0 and not go(support, (xs, ys, z_pull), SUPPORT_HORIZONTAL, "support pulls up", True):
         steps.append("pull failed; regrasping from where the support is")
     sp = np.asarray(support.tool_pose().position, float)
     # 5. main comes in below the support gripper and closes
@@ -279,14 +326,19 @@ def regrasp(
     # y, though a curly cable can run off sideways); the main's TCP goes main_depth past it
     xm, ym = sp[0] + main_depth, sp[1]
     # the same search along the main's jaw axis (y): its own wrist feels a finger meeting the cable
-    got, off, tries = search_grasp("main", main, main_gripper, q_main, min_width,
-                                   lambda o: (xm - main_backoff, ym + o, z_m), lambda o: (xm, ym + o, z_m))
+    targets = [(f"{o * 1000:+.0f} mm", (xm - main_backoff, ym + o, z_m), (xm, ym + o, z_m)) for o in search]
+    xy = seen("main", z_m, sp[:2])
+    if xy is not None:  # comes in along +x to seen_past beyond the cable, jaws (along y) centred on it
+        xe = xy[0] + cfg.seen_past
+        targets.insert(0, ("seen", (xe - main_backoff, xy[1], z_m), (xe, xy[1], z_m)))
+    got, k, tries = search_grasp("main", main, main_gripper, q_main, min_width, targets)
     if not got:
         retreat_support()
         if guard.safety:
             return fail(f"safety: {guard.reason} (support let go)", safety=True)
         return fail("main arm could not regrasp below the support gripper (" + "; ".join(tries) + "; support let go)")
-    steps.append(f"main closed at width {main_gripper.width() * 1000:.1f} mm (offset {off * 1000:+.0f} mm)")
+    params["main_target"] = targets[k][0]
+    steps.append(f"main closed at width {main_gripper.width() * 1000:.1f} mm ({targets[k][0]})")
     # 6. support lets go and returns; main to the end pose
     retreat_support()
     steps.append("support returned")

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import os
+from dataclasses import dataclass
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
@@ -27,12 +28,30 @@ from harnesspick.sim.layout import CellLayout  # noqa: E402
 log = logging.getLogger(__name__)
 
 CAMERA_NAME = "depth_camera"
+HANDOVER_CAMERA_NAME = "handover_camera"
 # Geom groups the camera sees: 0 (default: bins, harnesses, robot). Group 3 holds the invisible drop walls.
 _VISIBLE_GROUPS = (1, 1, 1, 0, 0, 0)
+MAX_RANGE = 10.0
+"""m: farther than this a camera sees nothing (NaN)."""
+
+
+@dataclass(frozen=True)
+class CameraView:
+    """One simulated depth camera: its MuJoCo name, pose (world frame; columns of ``rot`` = the MuJoCo camera's x
+    right, y up, z backward), vertical field of view (deg), resolution (w, h) and sensor effects."""
+
+    name: str
+    pos: np.ndarray
+    rot: np.ndarray
+    fovy: float
+    resolution: tuple[int, int]
+    noise_std: float
+    dropout: float
+    baseline: float = 0.0
 
 
 def camera_geometry(layout: CellLayout) -> tuple[np.ndarray, float]:
-    """World position of the camera and its vertical field of view (deg)."""
+    """World position of the bin camera and its vertical field of view (deg)."""
     cam = layout.camera
     floor = layout.to_world(layout.main_bin.center)
     pos = floor + np.array([0.0, 0.0, cam.height])
@@ -40,38 +59,78 @@ def camera_geometry(layout: CellLayout) -> tuple[np.ndarray, float]:
     return pos, float(fovy)
 
 
+def bin_view(layout: CellLayout) -> CameraView:
+    """The camera over the main bin, looking straight down."""
+    pos, fovy = camera_geometry(layout)
+    c = layout.camera
+    return CameraView(CAMERA_NAME, pos, np.eye(3), fovy, tuple(c.resolution), c.noise_std, c.dropout, c.baseline)
+
+
+def handover_view(layout: CellLayout) -> CameraView | None:
+    """The side camera looking at the regrasp's hand-over (``layout.handover_camera``), or None."""
+    c = layout.handover_camera
+    if c is None:
+        return None
+    pos, target = layout.to_world(c.position), layout.to_world(c.look_at)
+    back = pos - target
+    if np.linalg.norm(back) < 1e-6:
+        raise ValueError("handover_camera: position and look_at coincide")
+    back /= np.linalg.norm(back)
+    up = np.array([0.0, 0.0, 1.0])
+    right = np.cross(up, back)
+    if np.linalg.norm(right) < 1e-6:
+        raise ValueError("handover_camera: the camera must not look straight up or down (it is a side view)")
+    right /= np.linalg.norm(right)
+    rot = np.column_stack([right, np.cross(back, right), back])
+    return CameraView(HANDOVER_CAMERA_NAME, pos, rot, c.fovy, tuple(c.resolution), c.noise_std, c.dropout)
+
+
+def _views(layout: CellLayout) -> list[CameraView]:
+    return [v for v in (bin_view(layout), handover_view(layout)) if v is not None]
+
+
 def add_camera(spec: mujoco.MjSpec, layout: CellLayout) -> None:
-    """Add the depth camera to the world, looking straight down (MuJoCo cameras look along their -z)."""
-    pos, fovy = camera_geometry(layout)
-    spec.worldbody.add_camera(name=CAMERA_NAME, pos=pos, quat=[1, 0, 0, 0], fovy=fovy)
-    w, h = layout.camera.resolution
-    spec.visual.global_.offwidth = max(spec.visual.global_.offwidth, w)
-    spec.visual.global_.offheight = max(spec.visual.global_.offheight, h)
+    """Add the cell's depth cameras to the world (the bin camera; the hand-over camera where the layout has one).
+    MuJoCo cameras look along their -z."""
+    for v in _views(layout):
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, v.rot.flatten())
+        spec.worldbody.add_camera(name=v.name, pos=v.pos, quat=quat, fovy=v.fovy)
+        w, h = v.resolution
+        spec.visual.global_.offwidth = max(spec.visual.global_.offwidth, w)
+        spec.visual.global_.offheight = max(spec.visual.global_.offheight, h)
 
 
-def calibration_for(layout: CellLayout) -> CameraCalibration:
-    """Intrinsics and extrinsics (camera -> WAIST) of the simulated camera, OpenCV convention."""
-    w, h = layout.camera.resolution
-    pos, fovy = camera_geometry(layout)
-    f = (h / 2) / np.tan(np.radians(fovy) / 2)
+def view_calibration(view: CameraView, layout: CellLayout) -> CameraCalibration:
+    """Intrinsics and extrinsics (camera -> WAIST) of a simulated camera, OpenCV convention (z forward, y down)."""
+    w, h = view.resolution
+    f = (h / 2) / np.tan(np.radians(view.fovy) / 2)
     ext = np.eye(4)
-    ext[:3, :3] = np.diag([1.0, -1.0, -1.0])  # OpenCV camera axes: x = world x, y = -world y, z = down
-    ext[:3, 3] = pos - np.asarray(layout.robot_base)
+    ext[:3, :3] = view.rot @ np.diag([1.0, -1.0, -1.0])
+    ext[:3, 3] = view.pos - np.asarray(layout.robot_base)
     return CameraCalibration(fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2, width=w, height=h, extrinsic=ext)
 
 
-class SimDepthCamera:
-    """Implements :class:`harnesspick.devices.interfaces.DepthCamera` on a :class:`Simulation`."""
+def calibration_for(layout: CellLayout) -> CameraCalibration:
+    """Intrinsics and extrinsics (camera -> WAIST) of the simulated bin camera, OpenCV convention."""
+    return view_calibration(bin_view(layout), layout)
 
-    def __init__(self, sim: Simulation, layout: CellLayout, seed: int = 0, effects: bool = True):
+
+class SimDepthCamera:
+    """Implements :class:`harnesspick.devices.interfaces.DepthCamera` on a :class:`Simulation`: the bin camera, or
+    another :class:`CameraView` of the cell (``view``: :func:`handover_view`)."""
+
+    def __init__(self, sim: Simulation, layout: CellLayout, seed: int = 0, effects: bool = True,
+                 view: CameraView | None = None):
         self.sim = sim
         self.layout = layout
-        self.calibration = calibration_for(layout)
+        self.view = view or bin_view(layout)
+        self.calibration = view_calibration(self.view, layout)
         self.effects = effects
         self.rng = np.random.default_rng(seed)
         self.backend = "renderer"
         self._renderer: mujoco.Renderer | None = None
-        w, h = layout.camera.resolution
+        w, h = self.view.resolution
         try:
             gl = os.environ.get("MUJOCO_GL", "")
             if gl in ("", "glfw") and not os.environ.get("DISPLAY"):
@@ -91,9 +150,9 @@ class SimDepthCamera:
             )
         self._opt = mujoco.MjvOption()
         self._opt.geomgroup[:] = _VISIBLE_GROUPS
-        self._cam_id = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA_NAME)
+        self._cam_id = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_CAMERA, self.view.name)
         if self._cam_id < 0:
-            raise ValueError(f"model has no camera named {CAMERA_NAME!r}; build it with add_camera()")
+            raise ValueError(f"model has no camera named {self.view.name!r}; build it with add_camera()")
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -101,10 +160,13 @@ class SimDepthCamera:
             self._renderer = None
 
     def render_clean(self) -> np.ndarray:
-        """The exact metric depth (m along the optical axis), before sensor effects."""
+        """The exact metric depth (m along the optical axis), before sensor effects; NaN where nothing is within
+        ``MAX_RANGE`` (a side view looks past the cell)."""
         if self._renderer is not None:
             self._renderer.update_scene(self.sim.data, camera=self._cam_id, scene_option=self._opt)
-            return self._renderer.render().astype(np.float32)
+            depth = self._renderer.render().astype(np.float32)
+            depth[depth > MAX_RANGE] = np.nan
+            return depth
         return self._raycast()
 
     def _raycast(self) -> np.ndarray:
@@ -116,31 +178,31 @@ class SimDepthCamera:
         dirs = (dirs_cam.reshape(-1, 3) @ r.T).astype(np.float64)
         norms = np.linalg.norm(dirs, axis=1)
         dirs /= norms[:, None]
-        pos, _ = camera_geometry(self.layout)
+        pos = np.asarray(self.view.pos, np.float64)
         n = dirs.shape[0]
         geomid = np.zeros(n, np.int32)
         dist = np.zeros(n, np.float64)
         groups = np.array(_VISIBLE_GROUPS, np.uint8)
-        mujoco.mj_multiRay(m, d, pos, dirs.ravel(), groups, 1, -1, geomid, dist, None, n, 10.0)
+        mujoco.mj_multiRay(m, d, pos, dirs.ravel(), groups, 1, -1, geomid, dist, None, n, MAX_RANGE)
         dist[geomid < 0] = np.nan
         return (dist / norms).reshape(cal.height, cal.width).astype(np.float32)
 
     def capture(self) -> DepthFrame:
-        """A depth map with scanner effects (NaN holes), and its calibration."""
+        """A depth map with sensor effects (NaN holes), and its calibration."""
         depth = self.render_clean()
         if self.effects:
             depth = self._apply_effects(depth)
         return DepthFrame(depth=depth, calibration=self.calibration, t=self.sim.time)
 
     def _apply_effects(self, depth: np.ndarray) -> np.ndarray:
-        cam = self.layout.camera
+        v = self.view
         out = depth.copy()
-        if cam.baseline > 0:
-            out[_projector_shadow(depth, self.calibration, cam.baseline)] = np.nan
-        if cam.noise_std > 0:
-            out += self.rng.normal(0.0, cam.noise_std, out.shape).astype(np.float32)
-        if cam.dropout > 0:
-            out[self.rng.random(out.shape) < cam.dropout] = np.nan
+        if v.baseline > 0:
+            out[_projector_shadow(depth, self.calibration, v.baseline)] = np.nan
+        if v.noise_std > 0:
+            out += self.rng.normal(0.0, v.noise_std, out.shape).astype(np.float32)
+        if v.dropout > 0:
+            out[self.rng.random(out.shape) < v.dropout] = np.nan
         return out
 
 

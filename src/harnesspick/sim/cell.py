@@ -6,8 +6,8 @@
 >>> cell.ft.latest().fz                             # ForceTorqueSensor
 >>> cell.truth.locations()                          # ground truth, for evaluation only
 
-The policy sees only ``arms``, ``grippers``, ``wrist_ft``, ``chest`` and ``camera`` (the device interfaces);
-``truth``, ``sim`` and ``reset`` are for experiments and tests. :class:`SimCell` is a
+The policy sees only ``arms``, ``grippers``, ``wrist_ft``, ``chest``, ``camera`` and ``handover_camera`` (the device
+interfaces); ``truth``, ``sim`` and ``reset`` are for experiments and tests. :class:`SimCell` is a
 :class:`harnesspick.devices.cell.Cell`: the run loop uses it only through that protocol's members.
 """
 
@@ -24,7 +24,7 @@ from harnesspick.config_io import load_config_file
 from harnesspick.devices.gravity import GravityCompensatedSensor
 from harnesspick.devices.interfaces import ArmSide
 from harnesspick.sim.bin_filling import FillConfig, SettledBin, add_harnesses, fill_bin, harness_qpos, reload_bin
-from harnesspick.sim.camera import SimDepthCamera, add_camera
+from harnesspick.sim.camera import SimDepthCamera, add_camera, handover_view
 from harnesspick.sim.collision_bits import ENV_CONAFFINITY, ENV_CONTYPE
 from harnesspick.sim.control_config import ControlConfig
 from harnesspick.sim.engine import Simulation
@@ -102,6 +102,11 @@ class SimCell:
         self._new_wrist_sensor()
         self.camera = SimDepthCamera(self.sim, self.cfg.layout, seed=sb.seed if camera_seed is None else camera_seed,
                                      effects=self.cfg.camera_effects)
+        view = handover_view(self.cfg.layout)
+        self.handover_camera: SimDepthCamera | None = None if view is None else SimDepthCamera(
+            self.sim, self.cfg.layout, seed=(sb.seed if camera_seed is None else camera_seed) + 1,
+            effects=self.cfg.camera_effects, view=view)
+        """The side camera at the regrasp's hand-over (``layout.handover_camera``), or None."""
         self.truth = GroundTruth(model, self.sim.data, sb.n, self.cfg.layout)
         self._initial = self.sim.get_state()
 
@@ -241,6 +246,8 @@ class SimCell:
 
     def close(self) -> None:
         self.camera.close()
+        if self.handover_camera is not None:
+            self.handover_camera.close()
 
 
 def _mirror(q: tuple[float, ...]) -> tuple[float, ...]:

@@ -38,6 +38,27 @@ class CameraConfig(BaseModel):
     dropout: float = Field(0.003, ge=0.0, lt=1.0, description="random missing-pixel fraction")
 
 
+class HandoverCameraConfig(BaseModel):
+    """A second depth camera, level, in front of the robot, looking back (-x) at the regrasp's hand-over pose.
+
+    It shows the harness hanging from the main gripper, so the regrasp can plan its grasps on the cable it sees
+    (``primitives.regrasp``, ``perception.hanging_cable``). The bin camera looks straight down and sees the hanging
+    cable end-on, hidden under the hand; a real cell mounts this one on a stand in front of the robot, out of the
+    arms' way (a time-of-flight or stereo camera of this resolution: no projector, so no shadow holes). Its view
+    (0.55 m square at the hand-over) covers the cable 12 cm below the gripper wherever it was seen to hang there
+    (within about +-9 cm, docs/closed-loop.md).
+    """
+
+    model_config = ConfigDict(extra="forbid")
+    position: tuple[float, float, float] = Field((1.00, -0.25, 0.08), description="optical centre, WAIST (m)")
+    look_at: tuple[float, float, float] = Field((0.41, -0.25, 0.08), description="point on the optical axis, WAIST"
+                                                " (m): below the default hand-over's fingertips")
+    fovy: float = Field(50.0, gt=5.0, lt=120.0, description="vertical field of view (deg)")
+    resolution: tuple[int, int] = Field((256, 256), description="width, height (px): 2.1 mm per pixel at 0.59 m")
+    noise_std: float = Field(0.001, ge=0.0, description="depth noise std (m), a ToF camera's at 0.6 m")
+    dropout: float = Field(0.003, ge=0.0, lt=1.0, description="random missing-pixel fraction")
+
+
 class CellLayout(BaseModel):
     """The cell: robot base, main bin, goal bin, camera.
 
@@ -57,6 +78,9 @@ class CellLayout(BaseModel):
     over its +x wall at the release and the harness fell outside (Lift-G, seed 0). With the chest fixed the goal bin
     stood beside the main bin with a 6 cm gap, where tails of off-centre grasps draped over the walls."""
     camera: CameraConfig = CameraConfig()
+    handover_camera: HandoverCameraConfig | None = Field(
+        HandoverCameraConfig(), description="the side camera of the vision-guided regrasp; None: a cell without one"
+        " (the regrasp then searches by force alone)")
     lift_point: tuple[float, float, float] = Field(
         (0.42, -0.15, 0.35),
         description="TCP position (WAIST) a lift ends at, 55 cm above the main bin floor as in the original cell, with"
