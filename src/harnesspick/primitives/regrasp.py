@@ -327,7 +327,7 @@ def regrasp(
     xm, ym = sp[0] + main_depth, sp[1]
     # the same search along the main's jaw axis (y): its own wrist feels a finger meeting the cable
     targets = [(f"{o * 1000:+.0f} mm", (xm - main_backoff, ym + o, z_m), (xm, ym + o, z_m)) for o in search]
-    xy = seen("main", z_m, sp[:2])
+    xy = seen("main", z_m, (float(sp[0]), float(sp[1])))
     if xy is not None:  # comes in along +x to seen_past beyond the cable, jaws (along y) centred on it
         xe = xy[0] + cfg.seen_past
         targets.insert(0, ("seen", (xe - main_backoff, xy[1], z_m), (xe, xy[1], z_m)))

@@ -63,7 +63,7 @@ def bin_view(layout: CellLayout) -> CameraView:
     """The camera over the main bin, looking straight down."""
     pos, fovy = camera_geometry(layout)
     c = layout.camera
-    return CameraView(CAMERA_NAME, pos, np.eye(3), fovy, tuple(c.resolution), c.noise_std, c.dropout, c.baseline)
+    return CameraView(CAMERA_NAME, pos, np.eye(3), fovy, c.resolution, c.noise_std, c.dropout, c.baseline)
 
 
 def handover_view(layout: CellLayout) -> CameraView | None:
@@ -82,7 +82,7 @@ def handover_view(layout: CellLayout) -> CameraView | None:
         raise ValueError("handover_camera: the camera must not look straight up or down (it is a side view)")
     right /= np.linalg.norm(right)
     rot = np.column_stack([right, np.cross(back, right), back])
-    return CameraView(HANDOVER_CAMERA_NAME, pos, rot, c.fovy, tuple(c.resolution), c.noise_std, c.dropout)
+    return CameraView(HANDOVER_CAMERA_NAME, pos, rot, c.fovy, c.resolution, c.noise_std, c.dropout)
 
 
 def _views(layout: CellLayout) -> list[CameraView]:
