@@ -43,7 +43,9 @@ from harnesspick.primitives.pick import grasp
 from harnesspick.primitives.regrasp import regrasp
 from harnesspick.primitives.transport import lift_monitored
 from harnesspick.sim.cell import SimCell
+from harnesspick.sim.engine import SimulationDiverged
 from harnesspick.sim.harness import get_harness_spec
+from harnesspick.sim.interlocked_fill import pose_trunk, rebuild
 from harnesspick.sim.oracle import grasp_pose_on_link, safe_height
 
 
@@ -73,6 +75,31 @@ def _flipped(pose: Pose) -> Pose:
     return Pose(pose.position, as_wxyz(r))
 
 
+def lay_out(cell: SimCell, mirror: bool = False, semi_axes: tuple[float, float] = (0.09, 0.17)) -> None:
+    """Lay the lone harness flat on the bin floor as an open oval in the middle of the bin (semi-axes along x and y,
+    m), its gap (the two ends) toward -y: no wall beside an end, and the ends where the main arm reaches the floor
+    (``CellLayout``). Settled, connector A's end lies further from the robot (x about 0.37, y -0.22) than B's (x 0.26,
+    near the arm's reach); ``mirror`` runs the oval the other way round, so that B's end lies there. Then the harness
+    settles (1.5 s)."""
+    import mujoco  # after harnesspick, which chooses MuJoCo's headless GL backend
+
+    m, d = cell.sim.model, cell.sim.data
+    spec = cell.harness
+    links = spec.trunk_links()
+    seg = spec.length / links
+    centre = cell.cfg.layout.to_world(cell.cfg.layout.main_bin.center) + np.array([0.02, 0.01, 0.035])
+    th = np.linspace(0, 2 * np.pi, 4001)
+    sx = -1.0 if mirror else 1.0
+    oval = centre + np.column_stack([sx * semi_axes[0] * np.sin(th), -semi_axes[1] * np.cos(th), np.zeros_like(th)])
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(oval, axis=0), axis=1))])
+    start = (arc[-1] - spec.length) / 2  # the gap centred on -y (th = 0)
+    pts = np.column_stack([np.interp(start + seg * np.arange(links + 1), arc, oval[:, j]) for j in range(3)])
+    pose_trunk(m, d, 0, rebuild(pts, seg), normal=np.array([0.0, 0.0, sx]))  # the rest coil bends along the oval
+    d.qvel[:] = 0.0
+    mujoco.mj_forward(m, d)
+    cell.hold(1.5)
+
+
 def run_case(seed: int, link: int, cache: str, search: bool, harness: str = "medium",
              overrides: dict | None = None, vision: bool = True) -> dict:
     cell = SimCell.create(harness, n=1, seed=seed, cache_dir=cache)
@@ -84,22 +111,34 @@ def run_case(seed: int, link: int, cache: str, search: bool, harness: str = "med
     lay = cell.cfg.layout  # the policy's lift pose
     before = None
     tried = []
-    for k in setup_links(link, len(trunk)):  # an end grasp that holds: the asked link, else a neighbour
-        for flip in (False, True):
-            cell.reset()
-            ft = cell.wrist_ft  # gravity-compensated, as the policy reads it (the lift tilts the hand)
-            pose = grasp_pose_on_link(cell, trunk[k])
-            g = grasp(cell.robot.right, cell.robot.right_gripper, ft, _flipped(pose) if flip else pose,
-                      safe_height(cell), f_max=f_max)
-            lift = lift_monitored(cell.robot.right, ft, lay.lift_point[2], None, f_max, cfg.loop.lift_speed,
-                                  via_height=safe_height(cell), then=lay.lift_point, tilt=lay.lift_tilt)
-            tried.append(f"link {k}{' flipped' if flip else ''}: " + ("ok" if g.ok and lift.ok else
-                                                                     (g.message if not g.ok else lift.message)))
-            before = held_link(cell, trunk) if g.ok and lift.ok else None
-            if before is not None and abs(before - k) <= 1:  # held where asked (not another part lying there)
+    # an end grasp that holds: the asked link, else a neighbour, else the other wrist yaw; where the harness's end
+    # lies against a wall or under its own coil, the same grasps on the harness laid out in the middle of the bin
+    for laid in (False, True):
+        for k in setup_links(link, len(trunk)):
+            for flip in (False, True):
+                cell.reset()
+                if laid:
+                    lay_out(cell, mirror=link > (len(trunk) - 1) / 2)
+                ft = cell.wrist_ft  # gravity-compensated, as the policy reads it (the lift tilts the hand)
+                pose = grasp_pose_on_link(cell, trunk[k])
+                tag = f"{'laid out, ' if laid else ''}link {k}{' flipped' if flip else ''}"
+                try:
+                    g = grasp(cell.robot.right, cell.robot.right_gripper, ft, _flipped(pose) if flip else pose,
+                              safe_height(cell), f_max=f_max)
+                    lift = lift_monitored(cell.robot.right, ft, lay.lift_point[2], None, f_max, cfg.loop.lift_speed,
+                                          via_height=safe_height(cell), then=lay.lift_point, tilt=lay.lift_tilt)
+                except SimulationDiverged as e:
+                    tried.append(f"{tag}: diverged: {e}")
+                    continue
+                tried.append(f"{tag}: " + ("ok" if g.ok and lift.ok else (g.message if not g.ok else lift.message)))
+                before = held_link(cell, trunk) if g.ok and lift.ok else None
+                if before is not None and abs(before - k) <= 1:  # held where asked (not another part lying there)
+                    break
+                before = None
+            if before is not None:
                 break
-            before = None
         if before is not None:
+            out["setup"] = "laid out" if laid else "as settled"
             break
     out["setup_tries"] = tried
     if before is None:
@@ -111,8 +150,14 @@ def run_case(seed: int, link: int, cache: str, search: bool, harness: str = "med
     t0 = time.perf_counter()
     rc = type(cfg.regrasp).model_validate({**cfg.regrasp.model_dump(), **kw})  # an unknown field is an error
     locate = HangingCableLocator(cell.handover_camera) if vision and cell.handover_camera is not None else None
-    log = regrasp(cell.robot.right, cell.robot.right_gripper, cell.robot.left, cell.robot.left_gripper, ft, rc,
-                  f_max=f_max, locate=locate)
+    try:
+        log = regrasp(cell.robot.right, cell.robot.right_gripper, cell.robot.left, cell.robot.left_gripper, ft, rc,
+                      f_max=f_max, locate=locate)
+    except SimulationDiverged as e:  # a failure of this case, not of the benchmark
+        out.update(counted=True, before=before, after=None, ok=False, moved=False, result=f"diverged: {e}",
+                   support_target=None, main_target=None)
+        cell.close()
+        return out
     after = held_link(cell, trunk)
     mid = (len(trunk) - 1) / 2
     moved = after is not None and abs(after - mid) <= abs(before - mid) - 2
@@ -161,7 +206,8 @@ def main() -> None:
         f"regrasp_success_{name}": round(k / max(1, len(rows)), 3), "regrasp_toward_middle": k,
         "cases": len(rows), "setup_failures": len(rows) - len(counted),
         "regrasp_rate_of_set_up": round(k / max(1, len(counted)), 3),
-        "support_on_seen_cable": sum(r.get("support_target") == "seen" for r in counted),
+        "set_up_laid_out": sum(r.get("setup") == "laid out" for r in rows),
+        "support_on_seen_cable": sum(str(r.get("support_target")).startswith("seen") for r in counted),
         "main_on_seen_cable": sum(r.get("main_target") == "seen" for r in counted),
         "vision": not a.no_vision, "search": not a.no_search, "harness": a.harness, "overrides": overrides,
         "failures": dict(reasons), "wall_s": round(time.perf_counter() - t0, 1)}))

@@ -164,10 +164,11 @@ def test_regrasp_moves_the_grasp_toward_the_middle_of_the_harness(cache, harness
     assert {"score_a", "score_b", "kept"} <= set(log.params)
     assert log.params["vision"] is vision
     if vision:  # both grasps were planned on the cable the camera saw
-        assert log.params["support_target"] == "seen" and log.params["main_target"] == "seen", log.params["steps"]
+        steps = log.params["steps"]
+        assert log.params["support_target"].startswith("seen") and log.params["main_target"] == "seen", steps
         assert log.params["seen_support"] is not None and log.params["seen_main"] is not None
     else:
-        assert log.params["support_target"] != "seen" and "seen_support" not in log.params
+        assert not log.params["support_target"].startswith("seen") and "seen_support" not in log.params
     cell.close()
 
 

@@ -55,7 +55,7 @@ def base_points(frame: DepthFrame) -> np.ndarray:
     return cam @ ext[:3, :3].T + ext[:3, 3]
 
 
-def locate_hanging_cable(frame: DepthFrame, z: float, near_xy: tuple[float, float], *, radius: float = 0.12,
+def locate_hanging_cable(frame: DepthFrame, z: float, near_xy: tuple[float, float], *, radius: float = 0.16,
                          slab: float = 0.005, gap: float = 0.012, min_points: int = 3, cable_radius: float = 0.004,
                          reach: float = 0.15) -> CableSighting | None:
     """The crossing of height ``z`` (WAIST, m) to grasp, within ``radius`` (m) of ``near_xy``, or None when no cable is

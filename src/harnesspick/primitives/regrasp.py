@@ -290,15 +290,23 @@ def regrasp(
     xs, ys = mp[0] + tip_offset, mp[1] - support_depth
     targets = [(f"{o * 1000:+.0f} mm", (xs + o, ys + support_approach + support_depth, z_s), (xs + o, ys, z_s))
                for o in search]
-    # the support comes in along -y to seen_past beyond the seen cable, jaws (along x) centred on it; a cable seen
-    # under the main hand's body (behind its fingertips) cannot be reached there, so lower heights are looked at
+    # the support comes in along -y with its jaws (along x) centred on the seen cable; a cable seen under the main
+    # hand's body (behind its fingertips) cannot be reached there, so lower heights are looked at
     for dz in cfg.seen_heights if use_vision else ():
         xy = seen("support", z_s + dz, (xs, mp[1]))
         if xy is not None and xy[0] >= xs - cfg.seen_behind_tips:
             z_s += dz
-            end = (xy[0], xy[1] - cfg.seen_past, z_s)
+            # the sweep still ends where the blind one does (or past the cable, if it is seen further along): the
+            # seen x centres the jaws on the cable, the contact guard closes them when it meets the palm
+            end = (xy[0], min(xy[1] - cfg.seen_past, ys), z_s)
             targets = [(t, (*p[:2], z_s), (*g[:2], z_s)) for t, p, g in targets]
-            targets.insert(0, ("seen", (end[0], end[1] + support_approach + support_depth, z_s), end))
+            seen_t = [("seen", (end[0], end[1] + support_approach + support_depth, z_s), end)]
+            # the jaws are 48 mm wide along x: a cable seen ahead of the fingertips may also be grasped from 15 mm
+            # nearer the robot, where the support arm reaches more easily
+            if end[0] > xs + 0.015:
+                e2 = (end[0] - 0.015, end[1], z_s)
+                seen_t.append(("seen -15 mm", (e2[0], e2[1] + support_approach + support_depth, z_s), e2))
+            targets = seen_t + targets
             break
     got, k, tries = search_grasp("support", support, support_gripper, SUPPORT_HORIZONTAL, support_min_width,
                                  targets)
