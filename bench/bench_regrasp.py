@@ -10,7 +10,8 @@ case and ends with one JSON line: {"regrasp_success_medium": k / n, "regrasp_tow
 A case is set up reliably: when the asked link's grasp or lift fails (a wall, the arm's reach), its neighbours on the
 same end and the other wrist yaw are tried (``setup_tries`` says which). A case that still cannot be set up counts as
 a failure in ``regrasp_success_*`` and is reported beside it (``setup_failures``); ``regrasp_rate_of_set_up`` leaves
-those out. By default the regrasp aims first at the cable the hand-over camera sees (``support_on_seen_cable``,
+those out. By default the benchmark runs the vision-guided regrasp (``regrasp.vision``, opt-in in the policy): it
+aims first at the cable the hand-over camera sees (``support_on_seen_cable``,
 ``main_on_seen_cable``: how often that grasp held), with the force-guided search as the fallback.
 
     python bench/bench_regrasp.py [--seeds 0 .. 7] [--links 1 2 12 13] [--no-vision] [--no-search]
@@ -145,7 +146,9 @@ def run_case(seed: int, link: int, cache: str, search: bool, harness: str = "med
         out.update(result="setup failed (no end grasp that holds and lifts)", counted=False, moved=False)
         cell.close()
         return out
-    kw = {} if search else {"search": (0.0,), "contact_force": 1e9, "approach_speed": 0.5}
+    kw: dict = {"vision": vision}
+    if not search:
+        kw.update({"search": (0.0,), "contact_force": 1e9, "approach_speed": 0.5})
     kw.update(overrides or {})
     t0 = time.perf_counter()
     rc = type(cfg.regrasp).model_validate({**cfg.regrasp.model_dump(), **kw})  # an unknown field is an error

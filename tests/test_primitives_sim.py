@@ -156,7 +156,7 @@ def test_regrasp_moves_the_grasp_toward_the_middle_of_the_harness(cache, harness
     mid = (len(trunk) - 1) / 2
     locate = HangingCableLocator(cell.handover_camera) if vision else None
     log = regrasp(cell.robot.right, cell.robot.right_gripper, cell.robot.left, cell.robot.left_gripper, ft,
-                  RegraspConfig(), f_max=F_MAX, locate=locate)
+                  RegraspConfig(vision=vision), f_max=F_MAX, locate=locate)
     assert log.ok, log.params["steps"]
     after = index_held()
     assert abs(after - mid) < abs(before - mid) - 2, (before, after)

@@ -95,8 +95,9 @@ class RegraspConfig(ConfigModel):
         True, description="a guarded approach that meets the cable closes there (False: backs out, next offset)"
     )
     approach_speed: float = Field(0.1, gt=0, le=1, description="speed scale of the guarded approaches")
-    vision: bool = Field(True, description="aim each approach first at the cable the hand-over camera sees (where the"
-                         " cell has one); the force-guided search stays the fallback")
+    vision: bool = Field(False, description="aim each approach first at the cable the hand-over camera sees (where"
+                         " the cell has one); the force-guided search stays the fallback. Off by default: measured no"
+                         " better than the force-guided search alone yet (docs/closed-loop.md)")
     seen_past: float = Field(0.01, ge=0, description="an approach aimed at a seen cable ends with the TCP this far past"
                              " it (m): the TCP lies 9 mm behind the fingertips, so the cable sits 19 mm deep in the"
                              " 25 mm pads")
@@ -316,9 +317,9 @@ def regrasp(
             return fail(f"safety: {guard.reason}", safety=True)
         return fail("support could not grasp below the main gripper (" + "; ".join(tries) + ")")
     params["support_target"] = targets[k][0]
-    # the pull ends at the sweep's end in y, over the grasp in x: the main then regrasps support_depth off its own
-    # hand-over line, where its arm reaches past the support's (straight up from a grasp on that line, it cannot)
-    xs = float(np.asarray(support.tool_pose().position, float)[0])
+    # the pull ends at the sweep's end in y, over the grasp's target in x: the main then regrasps support_depth off its
+    # own hand-over line, where its arm reaches past the support's (straight up from a grasp on that line, it cannot)
+    xs = float(targets[k][2][0])
     steps.append(f"support closed at width {support_gripper.width() * 1000:.1f} mm ({targets[k][0]})")
     # 4. main lets go and backs off; support pulls up
     main_gripper.open()
