@@ -78,8 +78,9 @@ def test_pick_refuses_bad_config_files_naming_the_file_and_field(tmp_path):
         (["--harness", "nosuch"], ["nosuch", "presets"]),
     ):
         res = runner.invoke(app, ["pick", "-N", "1", "--out", str(tmp_path / "p"), *args])
-        text = " ".join(res.output.split())  # the error box wraps lines
-        assert res.exit_code == 2 and all(w in text.replace("│ ", "").replace(" │", "") for w in words), res.output
+        # the error box wraps lines anywhere, even inside a long path: compare without its frame and whitespace
+        text = "".join(res.output.replace("│", "").split())
+        assert res.exit_code == 2 and all("".join(w.split()) in text for w in words), res.output
         assert not (tmp_path / "p" / "attempts.jsonl").exists()
 
 

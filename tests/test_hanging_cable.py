@@ -118,3 +118,25 @@ def test_the_locator_captures_afresh_and_keeps_its_last_sighting():
     a, b = loc(0.08, (0.42, -0.25)), loc(0.08, (0.42, -0.25))
     assert cam.n == 2 and a is not None and b is not None and b[1] < a[1] - 0.03
     assert loc.last is not None and loc.last.xy == b
+
+
+def test_the_simulated_cell_carries_the_side_camera_where_its_layout_has_one(tmp_path):
+    from harnesspick.policy.closed_loop import Devices
+    from harnesspick.sim.cell import CellConfig, SimCell
+    from harnesspick.sim.layout import CellLayout
+
+    cell = SimCell.create("medium", n=1, seed=0, cache_dir=tmp_path)
+    cam = cell.handover_camera
+    assert cam is not None and Devices.of_cell(cell).handover_camera is cam
+    lay = cell.cfg.layout.handover_camera
+    assert lay is not None
+    u, v, depth = cam.calibration.base_to_pixel(lay.look_at)  # the optical axis's point lies at the image centre
+    assert abs(u - cam.calibration.cx) < 0.5 and abs(v - cam.calibration.cy) < 0.5
+    assert abs(depth - np.linalg.norm(np.subtract(lay.position, lay.look_at))) < 1e-9
+    frame = cam.capture()
+    assert frame.depth.shape == (256, 256) and np.isfinite(frame.depth).mean() > 0.5  # the cell and the robot
+    cell.close()
+    bare = SimCell.create("medium", n=1, seed=0, cache_dir=tmp_path,
+                          cfg=CellConfig(layout=CellLayout(handover_camera=None)))
+    assert bare.handover_camera is None and Devices.of_cell(bare).handover_camera is None
+    bare.close()

@@ -140,7 +140,7 @@ def write_bin_file(path: Path, meta: dict, qpos: dict[str, np.ndarray]) -> None:
     """Write a bin file atomically (a killed write never leaves a half file under the final name): the header, the
     joint names with their sizes, and every joint position in one float64 array (exact: the same bin bit for bit)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.npz")
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")  # one per writer: parallel test workers share caches
     names = list(qpos)
     header = dict(meta, joints=[[k, int(np.size(qpos[k]))] for k in names])
     flat = np.concatenate([np.asarray(qpos[k], np.float64).ravel() for k in names]) if names else np.zeros(0)
