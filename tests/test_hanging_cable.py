@@ -140,3 +140,14 @@ def test_the_simulated_cell_carries_the_side_camera_where_its_layout_has_one(tmp
                           cfg=CellConfig(layout=CellLayout(handover_camera=None)))
     assert bare.handover_camera is None and Devices.of_cell(bare).handover_camera is None
     bare.close()
+
+
+def test_a_side_camera_that_cannot_be_posed_is_refused_when_the_config_is_read():
+    from pydantic import ValidationError
+
+    from harnesspick.sim.layout import HandoverCameraConfig
+
+    with pytest.raises(ValidationError, match="must be apart"):
+        HandoverCameraConfig(position=(0.4, -0.25, 0.1), look_at=(0.4, -0.25, 0.1))
+    with pytest.raises(ValidationError, match="straight up or down"):
+        HandoverCameraConfig(position=(0.4, -0.25, 0.8), look_at=(0.4, -0.25, 0.1))

@@ -72,14 +72,8 @@ def handover_view(layout: CellLayout) -> CameraView | None:
     if c is None:
         return None
     pos, target = layout.to_world(c.position), layout.to_world(c.look_at)
-    back = pos - target
-    if np.linalg.norm(back) < 1e-6:
-        raise ValueError("handover_camera: position and look_at coincide")
-    back /= np.linalg.norm(back)
-    up = np.array([0.0, 0.0, 1.0])
-    right = np.cross(up, back)
-    if np.linalg.norm(right) < 1e-6:
-        raise ValueError("handover_camera: the camera must not look straight up or down (it is a side view)")
+    back = (pos - target) / np.linalg.norm(pos - target)  # a side view: HandoverCameraConfig checks it
+    right = np.cross([0.0, 0.0, 1.0], back)
     right /= np.linalg.norm(right)
     rot = np.column_stack([right, np.cross(back, right), back])
     return CameraView(HANDOVER_CAMERA_NAME, pos, rot, c.fovy, c.resolution, c.noise_std, c.dropout)

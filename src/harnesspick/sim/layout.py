@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from harnesspick.sim.collision_bits import ENV_CONAFFINITY, ENV_CONTYPE
 
@@ -57,6 +57,15 @@ class HandoverCameraConfig(BaseModel):
     resolution: tuple[int, int] = Field((256, 256), description="width, height (px): 2.1 mm per pixel at 0.59 m")
     noise_std: float = Field(0.001, ge=0.0, description="depth noise std (m), a ToF camera's at 0.6 m")
     dropout: float = Field(0.003, ge=0.0, lt=1.0, description="random missing-pixel fraction")
+
+    @model_validator(mode="after")
+    def _a_side_view(self) -> HandoverCameraConfig:
+        d = np.subtract(self.position, self.look_at)
+        if np.linalg.norm(d) < 1e-3:
+            raise ValueError(f"position {self.position} and look_at {self.look_at} must be apart")
+        if np.hypot(d[0], d[1]) < 1e-3:
+            raise ValueError("the camera must not look straight up or down (it is a side view)")
+        return self
 
 
 class CellLayout(BaseModel):
