@@ -19,6 +19,7 @@ def _register() -> None:
         commands_experiment,
         commands_fge,
         commands_pick,
+        commands_ranker,
         commands_sim,
         commands_view,
     )

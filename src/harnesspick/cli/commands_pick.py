@@ -17,7 +17,7 @@ console = Console()
 
 def run_and_report(
     method: str, attempts: int, *, harness: str, n: int, seed: int, task: str, cfg, out: Path, video: bool = False,
-    cell_cfg=None, cell_factory=None, rerun: bool = False,
+    cell_cfg=None, cell_factory=None, rerun: bool = False, ranker: str | None = None,
 ) -> dict:
     """Run (or resume) attempts with a progress bar, print a line per attempt, a table and a summary; return it.
     Raises :class:`~harnesspick.experiments.run_settings.RunSettingsMismatch` before anything runs if ``out`` holds a
@@ -30,7 +30,7 @@ def run_and_report(
 
     out.mkdir(parents=True, exist_ok=True)
     jsonl = out / "attempts.jsonl"
-    check_run(jsonl, method, task, harness, n, seed, cfg, cell_cfg, sim=cell_factory is None)
+    check_run(jsonl, method, task, harness, n, seed, cfg, cell_cfg, sim=cell_factory is None, ranker=ranker)
     table = Table(title=f"{method} on {n} '{harness}' harnesses ({task}, seed {seed})")
     for col in ("#", "outcome", "goal", "mode", "primitives", "F_stop / F_fail after"):
         table.add_column(col)
@@ -52,7 +52,8 @@ def run_and_report(
 
         records = run_attempts(method, attempts, jsonl, harness=harness, n_objects=n, seed=seed, task=task,  # type: ignore[arg-type]
                                cfg=cfg, on_record=on_record, plot_dir=out, video_dir=out if video else None,
-                               cell_cfg=cell_cfg, cell_factory=cell_factory, rerun_dir=out if rerun else None)
+                               cell_cfg=cell_cfg, cell_factory=cell_factory, rerun_dir=out if rerun else None,
+                               ranker=ranker)
     console.print(table)
     s = summarize(records)
     lo, hi = s["success_ci95"]
@@ -181,6 +182,10 @@ def pick_command(
     rerun: bool = typer.Option(
         False, "--rerun", help="also write a Rerun recording per attempt (attempt_XXX.rrd: the cell in 3D, depth map"
         " and FGE candidates, wrist force, primitives, outcome; open with harnesspick view); needs the viz extra"),
+    ranker: str | None = typer.Option(
+        None, "--ranker", help="the \"-A\" methods' ranker: learned (the shipped model), stand-in (FGE's order and"
+        " a fixed action) or the path of an .onnx model with its .json card (harnesspick ranker train); default:"
+        " learned where a model is shipped, else stand-in"),
 ) -> None:
     """Run attempts (resuming an interrupted run in the same folder), print outcomes, write records and plots."""
     from harnesspick.experiments.run_settings import RunSettingsMismatch
@@ -197,6 +202,14 @@ def pick_command(
         raise typer.BadParameter(f"task must be one of {', '.join(TASKS)}, got {task!r}")
     if rerun:
         require_rerun()
+    if ranker is not None:
+        from harnesspick.policy.methods import ranker_by_name
+        from harnesspick.ranker.onnx_ranker import RankerModelError
+
+        try:
+            ranker_by_name(ranker)  # a model that does not load is named now, not mid-run
+        except RankerModelError as e:
+            raise typer.BadParameter(str(e), param_hint="'--ranker'") from None
     cell_factory = None  # the simulated cell: run_attempts builds it from cell_cfg
     if cell_backend == "sim":
         check_harness(harness)
@@ -213,6 +226,6 @@ def pick_command(
     out = out or default_out(method, task, harness, n, seed, cell, cell_backend)
     try:
         run_and_report(method, attempts, harness=harness, n=n, seed=seed, task=task, cfg=cfg, out=out, video=video,
-                       cell_cfg=cell_cfg, cell_factory=cell_factory, rerun=rerun)
+                       cell_cfg=cell_cfg, cell_factory=cell_factory, rerun=rerun, ranker=ranker)
     except (RunSettingsMismatch, CellPosesMismatch) as e:  # refused before any attempt ran: the usage error box
         raise typer.BadParameter(str(e), param_hint="'--out'") from None

@@ -16,7 +16,7 @@ from harnesspick.policy.config import PolicyConfig
 
 def check_run(
     out: str | Path, method_name: str, task: str, harness: str, n_objects: int, seed: int,
-    cfg: PolicyConfig | None = None, cell_cfg: Any = None, *, sim: bool = True,
+    cfg: PolicyConfig | None = None, cell_cfg: Any = None, *, sim: bool = True, ranker: str | None = None,
 ) -> list[dict]:
     """The records already in ``out``, after checking that they are of a run with these settings (raises
     :class:`RunSettingsMismatch` naming the differences otherwise) and writing the settings if none are recorded yet.
@@ -31,26 +31,29 @@ def check_run(
         cell_cfg = CellConfig()
     out.parent.mkdir(parents=True, exist_ok=True)
     done = read_records(out)
-    settings = run_settings(method_name, task, harness, n_objects, seed, cfg, cell_cfg, harness_spec=sim)
+    settings = run_settings(method_name, task, harness, n_objects, seed, cfg, cell_cfg, harness_spec=sim,
+                            ranker=ranker)
     _RunManifest(out).check_or_write(settings, done)
     return done
 
 
 def run_settings(
     method_name: str, task: str, harness: str, n_objects: int, seed: int, cfg: PolicyConfig, cell_cfg: Any = None,
-    *, harness_spec: bool = True,
+    *, harness_spec: bool = True, ranker: str | None = None,
 ) -> dict:
     """What defines a run, so that a resumed run is the same experiment: method, task, harness (and, with
     ``harness_spec``, the hash of its resolved spec, so an edited harness file counts as another harness), number
     of harnesses, seed, the policy config and the cell config (a pydantic model, or a JSON-able mapping for another
-    cell backend). The number of attempts is not part of it: a rerun with a larger ``n`` extends the run."""
+    cell backend), and the ranker where one is named (``ranker``). The number of attempts is not part of it: a
+    rerun with a larger ``n`` extends the run."""
     spec_hash = None
     if harness_spec:
         from harnesspick.sim.harness import get_harness_spec
 
         spec_hash = get_harness_spec(harness).digest()
+    extra = {} if ranker is None else {"ranker": ranker}
     return json.loads(json.dumps({
-        "method": method_name, "task": task, "harness": harness, "harness_spec_sha1": spec_hash,
+        **extra, "method": method_name, "task": task, "harness": harness, "harness_spec_sha1": spec_hash,
         "n_objects": n_objects, "seed": seed, "policy": cfg.model_dump(mode="json"),
         "cell": cell_cfg.model_dump(mode="json") if hasattr(cell_cfg, "model_dump") else cell_cfg,
     }))

@@ -39,7 +39,7 @@ from harnesspick.experiments.records import attempt_record, jsonable
 from harnesspick.experiments.run_settings import check_run, settings_path
 from harnesspick.policy.closed_loop import AttemptResult
 from harnesspick.policy.config import PolicyConfig
-from harnesspick.policy.methods import make_method
+from harnesspick.policy.methods import make_method, ranker_by_name
 from harnesspick.sim.engine import SimulationDiverged
 
 Task = Literal["standard", "emptying", "fresh"]
@@ -94,7 +94,7 @@ def run_attempts(
     task: Task = "standard", cfg: PolicyConfig | None = None, cache_dir: str | Path | None = None,
     on_record: Callable[[dict, AttemptResult | None], None] | None = None, plot_dir: str | Path | None = None,
     cell_factory: Callable[..., Any] | None = None, video_dir: str | Path | None = None, cell_cfg: Any = None,
-    rerun_dir: str | Path | None = None,
+    rerun_dir: str | Path | None = None, ranker: str | None = None,
 ) -> list[dict]:
     """Run attempts 0..n-1 of a registered method, appending records to the JSONL ``out``; resume if it exists.
 
@@ -105,7 +105,8 @@ def run_attempts(
     ``CellConfig``) configures the simulated cell, e.g. the standard task's reload (``fill.reload_mode``).
     ``cell_factory(harness, n_objects, bin_seed) -> Cell`` builds another cell instead (``cell_cfg`` is then only
     recorded in the run's settings, and the harness spec is not hashed); every cell it builds must have the poses
-    of ``cfg`` (:func:`check_poses`).
+    of ``cfg`` (:func:`check_poses`). ``ranker``: the "-A" methods' ranker by name or model path
+    (:func:`~harnesspick.policy.methods.ranker_by_name`; None: :func:`~harnesspick.policy.methods.default_ranker`).
     """
     from harnesspick.sim.cell import SimCell
 
@@ -128,8 +129,10 @@ def run_attempts(
 
         import_rerun()  # refused now, not after the first attempt
     out = Path(out)
-    done = check_run(out, method_name, task, harness, n_objects, seed, cfg, cell_cfg, sim=cell_factory is None)
-    method = make_method(method_name, cfg)
+    done = check_run(out, method_name, task, harness, n_objects, seed, cfg, cell_cfg, sim=cell_factory is None,
+                     ranker=ranker)
+    chosen = None if ranker is None else ranker_by_name(ranker, cfg.circle.default_action)
+    method = make_method(method_name, cfg, chosen)
     if done:
         method.tuner.restore(done[-1]["thresholds_after"])
     if out.exists() and out.stat().st_size:

@@ -508,6 +508,39 @@ class ClosedLoop:
         # The sensor keeps its grasp-time zero (and its orientation): the compensated Fz stays the vertical load.
 
 
+def _extract(a: _Attempt, act: int | None) -> None:
+    """The open loop's extraction after its grasp: the lift to the lift point (Lift-G) or to the helix's start, and
+    circling action ``act`` (Circle-A, 1..6). Raises ``_End`` where a primitive fails."""
+    c, p, th, lc = a.cfg, a.cfg.poses, a.cfg.thresholds, a.cfg.loop
+    # A helix rises while it circles: start it that much lower, so it ends at the lift height (the arm reaches no
+    # higher, see CellPoses.lift_height).
+    z = p.lift_height - (helix_height(act, c.circle.rise) if act else 0.0)
+    xy = c.circle.start_xy if act else p.lift_xy
+    a.record(lift_monitored(a.dev.main, a.dev.ft, z, None, th.f_max, lc.lift_speed,
+                            via_height=min(p.safe_height, z), then=(*xy, z), tilt=p.lift_tilt))
+    if act is not None and act > 0:
+        a.decide(f"circling action {act}")
+        a.record(circle(a.dev.main, a.dev.ft, act, c.circle, c.spin, f_max=th.f_max))
+        a.res.n_circle += 1
+
+
+def extraction_step(dev: Devices, cfg: PolicyConfig, candidates: Sequence[Any], action: int,
+                    height_map: HeightMap | None = None, observer: Observer | None = None) -> AttemptResult:
+    """Circle-A's grasp and extraction alone, as :class:`OpenLoop` runs them: the grasp (:func:`grasp_step`'s), the
+    lift and circling action ``action`` (0 = the direct lift). The outcome stays "unknown" when every step
+    completed, with the hand where the extraction left it (at the lift height, the harness hanging); else the
+    failure. For labelling the ranker's trials (``harnesspick.ranker.dataset``)."""
+    a = _Attempt(dev, cfg, observer)
+    try:
+        if not a.grasp_first(candidates, height_map):
+            raise a.no_grasp()
+        _extract(a, action)
+    except _End as e:
+        a.res.outcome, a.res.message = e.outcome, e.message
+    a.res.robot_time = a.now() - a.t0
+    return a.res
+
+
 class OpenLoop:
     """The open-loop baselines: grasp, lift, optional circling action, transport, put; no force feedback.
 
@@ -532,17 +565,7 @@ class OpenLoop:
         try:
             if not a.grasp_first(candidates, height_map):
                 raise a.no_grasp()
-            safe = p.safe_height
-            # A helix rises while it circles: start it that much lower, so it ends at the lift height (the arm
-            # reaches no higher, see CellPoses.lift_height).
-            z = p.lift_height - (helix_height(act, c.circle.rise) if act else 0.0)
-            xy = c.circle.start_xy if act else p.lift_xy
-            a.record(lift_monitored(dev.main, dev.ft, z, None, th.f_max, lc.lift_speed,
-                                    via_height=min(safe, z), then=(*xy, z), tilt=p.lift_tilt))
-            if act is not None and act > 0:
-                a.decide(f"circling action {act}")
-                a.record(circle(dev.main, dev.ft, act, c.circle, c.spin, f_max=th.f_max))
-                a.res.n_circle += 1
+            _extract(a, act)
             a.record(transport(dev.main, dev.ft, p.transport, None, th.f_max, lc.transport_speed, dev.chest,
                                p.transport_chest_yaw, lc.chest_speed))
             a.res.n_transport = 1

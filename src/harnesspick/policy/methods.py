@@ -7,9 +7,11 @@
 | ``Ours-G`` | FGE order | the closed loop (Algorithm 1 + 2) |
 | ``Ours-A`` | ranker order | the closed loop |
 
-"-A" methods take a :class:`Ranker`. Until the learned ranker (ASPNet) exists, the default is
-:class:`FGEOrderStandInRanker`: FGE's own order and a fixed circling action -- so today Ours-A behaves like Ours-G
-and Circle-A always does ``CircleConfig.default_action``; records say which ranker was used.
+"-A" methods take a :class:`Ranker`. The default (:func:`default_ranker`) is the learned ranker shipped with the
+package (:class:`harnesspick.ranker.onnx_ranker.LearnedRanker`, ONNX Runtime): Ours-A takes the grasp of lowest
+predicted action complexity (ties by FGE's score), Circle-A executes the predicted action. Where no model is shipped,
+the default is :class:`FGEOrderStandInRanker` (FGE's order, a fixed circling action), which also stays available by
+name (``ranker_by_name("stand-in")``); records say which ranker was used.
 
 Add a method::
 
@@ -26,37 +28,19 @@ or, from an installed package, without importing it first: an entry point of the
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Any, Protocol, cast, runtime_checkable
 
 import numpy as np
 
 from harnesspick.devices.errors import HarnesspickError
-from harnesspick.devices.interfaces import CameraCalibration, DepthCamera, Pose
+from harnesspick.devices.interfaces import CameraCalibration, DepthCamera
 from harnesspick.perception.bin_roi import bin_roi, crop_frame
 from harnesspick.perception.depth_image import HeightMap, floor_above, height_map_from_frame
 from harnesspick.perception.fge import FGEResult, Grasp, HandModel, detect_grasps
+from harnesspick.perception.ranked_grasp import RankedGrasp
 from harnesspick.policy.closed_loop import AttemptResult, ClosedLoop, Devices, Observer, OpenLoop
 from harnesspick.policy.config import PolicyConfig
 from harnesspick.policy.tuning import OnlineTuner
-
-
-@dataclass
-class RankedGrasp:
-    """A grasp candidate in the order a ranker chose, with the action it suggests (Circle-A) if any."""
-
-    grasp: Grasp
-    action: int | None = None
-    score: float | None = None
-
-    @property
-    def pose(self) -> Pose | None:
-        return self.grasp.pose
-
-    def as_dict(self) -> dict[str, Any]:
-        d = self.grasp.as_dict()
-        d.update({"action": self.action, "ranker_score": self.score})
-        return d
 
 
 @runtime_checkable
@@ -78,6 +62,30 @@ class FGEOrderStandInRanker:
 
     def rank(self, height_map: HeightMap, grasps: Sequence[Grasp]) -> list[RankedGrasp]:
         return [RankedGrasp(g, self.action, g.score) for g in grasps]
+
+
+RANKERS = ("learned", "stand-in")
+"""Ranker names :func:`ranker_by_name` knows; any other name is read as the path of an ONNX model."""
+
+
+def ranker_by_name(name: str = "learned", action: int = 4) -> Ranker:
+    """``learned``: the shipped model; ``stand-in``: FGE's order with ``action``; else a path to a model file (its
+    ``.json`` card beside it). Raises :class:`~harnesspick.ranker.onnx_ranker.RankerModelError` when the model cannot
+    be loaded."""
+    if name == "stand-in":
+        return FGEOrderStandInRanker(action)
+    from harnesspick.ranker.onnx_ranker import LearnedRanker
+
+    return cast(Ranker, LearnedRanker(None if name == "learned" else name))
+
+
+def default_ranker(action: int = 4) -> Ranker:
+    """The learned ranker where the package ships a model, else the stand-in (with ``action``)."""
+    from harnesspick.ranker.onnx_ranker import shipped_model_path
+
+    if shipped_model_path().exists():
+        return ranker_by_name("learned", action)
+    return FGEOrderStandInRanker(action)
 
 
 def detect_candidates(camera: DepthCamera, cfg: PolicyConfig, max_grasps: int = 10,
@@ -205,7 +213,7 @@ def method_factory(name: str) -> MethodFactory:
 
 
 def make_method(name: str, cfg: PolicyConfig | None = None, ranker: Ranker | None = None) -> PickingMethod:
-    """Build a registered method (``ranker`` None: the FGE-order stand-in for "-A" methods); a name of the
+    """Build a registered method (``ranker`` None: :func:`default_ranker` for "-A" methods); a name of the
     ``harnesspick.methods`` entry-point group is loaded on first use."""
     return method_factory(name)(cfg or PolicyConfig(), ranker)
 
@@ -217,7 +225,7 @@ def _lift_g(cfg: PolicyConfig, ranker: Ranker | None) -> PickingMethod:
 
 @register_method("Circle-A", "ranked grasp and circling action, no feedback (prior work)")
 def _circle_a(cfg: PolicyConfig, ranker: Ranker | None) -> PickingMethod:
-    r = ranker or FGEOrderStandInRanker(cfg.circle.default_action)
+    r = ranker or default_ranker(cfg.circle.default_action)
     return PickingMethod("Circle-A", OpenLoop(cfg, action=cfg.circle.default_action), r, use_ranker_action=True)
 
 
@@ -228,4 +236,4 @@ def _ours_g(cfg: PolicyConfig, ranker: Ranker | None) -> PickingMethod:
 
 @register_method("Ours-A", "ranked grasp + closed loop with force feedback")
 def _ours_a(cfg: PolicyConfig, ranker: Ranker | None) -> PickingMethod:
-    return PickingMethod("Ours-A", ClosedLoop(cfg), ranker or FGEOrderStandInRanker(cfg.circle.default_action))
+    return PickingMethod("Ours-A", ClosedLoop(cfg), ranker or default_ranker(cfg.circle.default_action))

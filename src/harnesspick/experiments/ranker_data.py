@@ -1,0 +1,384 @@
+"""Self-labelled data for the learned ranker (issue 24): Circle-A's actions tried in the cell from one saved state.
+
+For each bin (harness preset, count, seed) the cell captures its depth map, FGE finds ``max_grasps`` candidates and
+``candidates`` of them are sampled (seeded). For each sampled candidate the actions are tried in order of complexity,
+0 (direct lift) .. 6 (two full helices + spin), each from the bin's saved starting state (``SimCell.reset``), with
+the same grasp and the same primitives Circle-A runs (:func:`~harnesspick.policy.closed_loop.extraction_step`),
+until one succeeds; so a label costs one trial where the direct lift works, a few where it does not.
+
+**Success** (from the ground truth, after the extraction and ``hold`` s of holding still): the gripper holds exactly
+one harness, it touches no other harness, and no other harness's centre of mass rose more than 5 cm: the target hangs
+clear of every other harness. A grasp that fails (every pre-check or close failed, or nothing held) labels no action:
+it is recorded as ``grasp_failed``, since its action does not matter.
+
+**Storage** (``DATASET_FORMAT``), one folder:
+
+* ``dataset.json``: the format, the package version, the policy and cell settings (their JSON) and the bins asked for;
+* ``bins/<harness>_<n>_<seed>.npz``: ``view`` (224 x 224 float32, :func:`harnesspick.ranker.view.model_view`),
+  ``height`` (the policy's height map, m, float32), ``m_per_px``, the candidates' ``uv`` (pixels of ``height``),
+  ``points`` (normalised view coordinates), ``angle`` (rad), ``fge_score``;
+* ``bins/<harness>_<n>_<seed>.bin.npz``: the settled bin itself, in the bin store's format
+  (:func:`harnesspick.sim.bin_store.read_bin_file`), so every sample is regenerated from exactly its starting state
+  on any machine (a pour is chaotic: the same seed pours another bin elsewhere);
+* ``bins/<harness>_<n>_<seed>.json``: per sampled candidate its FGE rank, (u, v), every trial (action, success,
+  outcome, what was held, who else rose, simulated and wall seconds) and ``label`` (the lowest action that succeeded,
+  null when none did or the grasp failed).
+
+Actions are tried in the ``bisect`` order by default (:func:`next_action`: the direct lift, then the most complex
+action, then bisection), which assumes the original's monotone action complexity and costs at most 5 trials per
+candidate (2 where nothing works) against 7; ``linear`` tries 0, 1, 2, ... as the issue describes.
+
+A bin is written when it is done (a temporary file, renamed), so a killed run loses at most the bins in progress and
+a rerun skips the bins already written. Bins run in parallel worker processes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+DATASET_FORMAT = 1
+N_ACTIONS = 7
+
+
+@dataclass(frozen=True)
+class BinUnit:
+    """One bin of the dataset."""
+
+    harness: str
+    n: int
+    seed: int
+
+    @property
+    def key(self) -> str:
+        return f"{self.harness}_{self.n}_{self.seed}"
+
+
+@dataclass
+class LabelSettings:
+    """How each bin is labelled."""
+
+    candidates: int = 3
+    """Candidates sampled per bin, among FGE's ``max_grasps``."""
+    max_grasps: int = 10
+    hold: float = 0.5
+    """s the arm holds still after the extraction before the ground truth is read."""
+    rise: float = 0.05
+    """m: another harness whose centre of mass rose more than this was taken along."""
+    search: str = "bisect"
+    """Order of the actions tried (:func:`next_action`): ``bisect`` or ``linear``."""
+
+    def __post_init__(self) -> None:
+        if self.search not in ("bisect", "linear"):
+            raise ValueError(f"search must be 'bisect' or 'linear', got {self.search!r}")
+        if self.candidates < 1 or self.max_grasps < 1 or self.hold < 0 or self.rise <= 0:
+            raise ValueError(f"invalid label settings {self}")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"candidates": self.candidates, "max_grasps": self.max_grasps, "hold": self.hold, "rise": self.rise,
+                "search": self.search}
+
+
+class DatasetError(ValueError):
+    """A dataset folder that cannot be used (another format, other settings, unreadable files)."""
+
+
+def _write_atomic(path: Path, write: Callable[[Path], Any]) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    write(tmp)
+    os.replace(tmp, path)
+
+
+def _contacts_with(cell: Any, target: int) -> list[int]:
+    """Other harnesses touching harness ``target`` now."""
+    d, gh = cell.sim.data, cell.truth.geom_harness
+    g = d.contact.geom[: d.ncon]
+    a, b = gh[g[:, 0]], gh[g[:, 1]]
+    other = np.concatenate([b[a == target], a[b == target]])
+    return sorted({int(x) for x in other if x >= 0 and x != target})
+
+
+def try_action(cell: Any, cfg: Any, grasp: Any, action: int, height_map: Any,
+               settings: LabelSettings | None = None) -> dict:
+    """One trial from the bin's saved starting state: ``cell.reset()``, Circle-A's grasp of ``grasp`` and its
+    extraction by ``action``, ``settings.hold`` s of holding still, then the ground truth: success when the gripper
+    holds exactly one harness that touches no other, and no other rose more than ``settings.rise``."""
+    from harnesspick.policy.closed_loop import Devices, extraction_step
+
+    s = settings or LabelSettings()
+    cell.reset()
+    coms0 = cell.truth.coms()
+    t_sim, t_wall = cell.time, time.perf_counter()
+    r = extraction_step(Devices.of_cell(cell), cfg, [grasp], action, height_map)
+    outcome = "extracted" if r.outcome == "unknown" else r.outcome
+    held: list[int] = []
+    touching: list[int] = []
+    raised: list[int] = []
+    ok = False
+    if outcome == "extracted":
+        cell.hold(s.hold)
+        held = cell.held("right")
+        if not held:
+            outcome = "dropped"  # closed on a harness, which did not stay in the hand
+        if len(held) == 1:
+            touching = _contacts_with(cell, held[0])
+            raised = [i for i in cell.truth.raised_since(coms0, s.rise) if i != held[0]]
+            ok = not touching and not raised
+    return {"action": action, "success": ok, "outcome": outcome, "message": r.message, "held": held,
+            "touching": touching, "raised": raised, "sim_s": round(cell.time - t_sim, 3),
+            "wall_s": round(time.perf_counter() - t_wall, 2)}
+
+
+def next_action(known: dict[int, bool], search: str = "bisect") -> int | None:
+    """The next action to try given the outcomes so far (action -> success), or None when the label is known.
+
+    ``linear``: 0, 1, 2, ... until one succeeds (the issue's order). ``bisect``: the direct lift first, then the most
+    complex action (does any work?), then bisection between the highest failure and the lowest success, assuming, as
+    the original's action complexity does, that a grasp a simpler action extracts is extracted by a more complex one
+    too. At most 5 trials instead of 7, and 2 where nothing works."""
+    if search == "linear":
+        if any(known.values()):
+            return None
+        nxt = len(known)
+        return nxt if nxt < N_ACTIONS else None
+    lo = max((a for a, ok in known.items() if not ok), default=-1)
+    hi = min((a for a, ok in known.items() if ok), default=N_ACTIONS)
+    if not known:
+        return 0
+    if hi - lo <= 1:
+        return None
+    if hi == N_ACTIONS and N_ACTIONS - 1 not in known:
+        return N_ACTIONS - 1
+    return (lo + hi) // 2
+
+
+def lowest_success(known: dict[int, bool]) -> int | None:
+    """The label: the lowest action that succeeded (None when none did)."""
+    ok = [a for a, v in known.items() if v]
+    return min(ok) if ok else None
+
+
+def label_bin(unit: BinUnit, settings: LabelSettings, policy_json: dict | None = None,
+              cell_json: dict | None = None, log: Callable[[str], None] | None = None
+              ) -> tuple[dict, dict[str, Any]]:
+    """Label one bin: returns its record (JSON) and arrays (npz). Deterministic in the unit on one machine."""
+    from harnesspick.policy.config import PolicyConfig
+    from harnesspick.policy.methods import detect_candidates
+    from harnesspick.ranker.view import model_view, view_points
+    from harnesspick.sim.cell import CellConfig, SimCell
+
+    t0 = time.perf_counter()
+    cfg = PolicyConfig.model_validate(policy_json or {})
+    cell_cfg = CellConfig.model_validate(cell_json or {})
+    cell = SimCell.create(unit.harness, unit.n, unit.seed, cell_cfg)
+    try:
+        hm, res = detect_candidates(cell.camera, cfg, max_grasps=settings.max_grasps)
+        grasps = list(res.grasps)
+        rng = np.random.default_rng([unit.seed, unit.n, 24])
+        picked = sorted(rng.choice(len(grasps), size=min(settings.candidates, len(grasps)), replace=False).tolist())
+        uv = np.array([[g.u, g.v] for g in grasps], np.float64).reshape(-1, 2)
+        arrays = {
+            "view": model_view(hm), "height": hm.height.astype(np.float32), "m_per_px": np.float64(hm.m_per_px),
+            "uv": uv, "points": view_points(hm.shape, uv),
+            "angle": np.array([g.angle for g in grasps]), "fge_score": np.array([g.score for g in grasps]),
+        }
+        cands = []
+        for k in picked:
+            g = grasps[k]
+            trials: list[dict] = []
+            label = None
+            grasp_failed = False
+            known: dict[int, bool] = {}
+            while (action := next_action(known, settings.search)) is not None:
+                t = try_action(cell, cfg, g, action, hm, settings)
+                trials.append(t)
+                if log:
+                    log(f"{unit.key} candidate {k}: action {action} {'succeeded' if t['success'] else 'failed'}"
+                        f" ({t['outcome']}, {t['sim_s']:.1f} s simulated, {t['wall_s']:.0f} s wall)")
+                if t["outcome"] in ("grasp_failed", "nothing_grasped"):
+                    grasp_failed = True
+                    break
+                known[action] = bool(t["success"])
+            if not grasp_failed:
+                label = lowest_success(known)
+            cands.append({"index": k, "fge_rank": k, "u": float(g.u), "v": float(g.v), "angle": float(g.angle),
+                          "fge_score": float(g.score), "grasp_failed": grasp_failed, "label": label,
+                          "trials": trials})
+        record = {"format": DATASET_FORMAT, "harness": unit.harness, "n": unit.n, "seed": unit.seed,
+                  "fge_message": res.message, "n_grasps": len(grasps), "candidates": cands,
+                  "bin_stats": {k: v for k, v in cell.bin.stats.items() if isinstance(v, (int, float, str))},
+                  "wall_s": round(time.perf_counter() - t0, 1)}
+        record["bin_meta"] = {"n": cell.bin.n, "seed": cell.bin.seed, "rest_seed": cell.bin.rest_seed,
+                              "harness": unit.harness, "harness_digest": cell.harness.digest()}
+        return record, dict(arrays, __bin_qpos__=cell.bin.qpos)
+    finally:
+        cell.close()
+
+
+def _run_unit(unit: BinUnit, out: str, settings: LabelSettings, policy_json: dict, cell_json: dict) -> dict:
+    import harnesspick  # noqa: F401 - the GL backend before mujoco
+
+    from harnesspick.sim.bin_store import write_bin_file
+
+    record, arrays = label_bin(unit, settings, policy_json, cell_json)
+    folder = Path(out) / "bins"
+    write_bin_file(folder / f"{unit.key}.bin.npz", record["bin_meta"], arrays.pop("__bin_qpos__"))
+    def save(p: Path) -> None:
+        with open(p, "wb") as f:
+            np.savez_compressed(f, **arrays)
+
+    _write_atomic(folder / f"{unit.key}.npz", save)
+    _write_atomic(folder / f"{unit.key}.json", lambda p: p.write_text(json.dumps(record, indent=1)))
+    return record
+
+
+def prepare_dataset(out: str | Path, units: Sequence[BinUnit], settings: LabelSettings,
+                    policy_json: dict | None = None, cell_json: dict | None = None) -> list[BinUnit]:
+    """Create (or check) the dataset folder; returns the units not yet written. Other settings into the same folder
+    are refused by name."""
+    import harnesspick
+
+    out = Path(out)
+    (out / "bins").mkdir(parents=True, exist_ok=True)
+    head = {"format": DATASET_FORMAT, "settings": settings.as_dict(), "policy": policy_json or {},
+            "cell": cell_json or {}}
+    meta_path = out / "dataset.json"
+    if meta_path.exists():
+        try:
+            old = json.loads(meta_path.read_text())
+        except json.JSONDecodeError as e:
+            raise DatasetError(f"{meta_path} is not valid JSON: {e}") from e
+        for k, v in head.items():
+            if old.get(k) != v:
+                raise DatasetError(f"{out} was labelled with other {k!r} ({old.get(k)!r}, asked {v!r}): use another"
+                                   " folder")
+        asked = {tuple(u) for u in old.get("bins", [])} | {(u.harness, u.n, u.seed) for u in units}
+    else:
+        asked = {(u.harness, u.n, u.seed) for u in units}
+    meta = dict(head, version=harnesspick.__version__, bins=sorted(asked))
+    _write_atomic(meta_path, lambda p: p.write_text(json.dumps(meta, indent=1)))
+    return [u for u in units if not (out / "bins" / f"{u.key}.json").exists()]
+
+
+def build_dataset(out: str | Path, units: Sequence[BinUnit], settings: LabelSettings | None = None, *,
+                  workers: int = 1, policy_json: dict | None = None, cell_json: dict | None = None,
+                  on_done: Callable[[BinUnit, dict | None, str | None], None] | None = None) -> dict[str, str]:
+    """Label every unit not yet in ``out`` (resumes), ``workers`` processes at a time. ``on_done(unit, record,
+    error)`` after each bin. Returns the failed units' errors by key (a bin whose simulation diverges is reported,
+    the others go on)."""
+    import multiprocessing
+
+    settings = settings or LabelSettings()
+    todo = prepare_dataset(out, units, settings, policy_json, cell_json)
+    errors: dict[str, str] = {}
+    if not todo:
+        return errors
+    if workers <= 1:
+        for u in todo:
+            try:
+                rec = _run_unit(u, str(out), settings, policy_json or {}, cell_json or {})
+            except Exception as e:  # noqa: BLE001 - one bin's error is reported, the others go on
+                errors[u.key] = f"{type(e).__name__}: {e}"
+                if on_done:
+                    on_done(u, None, errors[u.key])
+                continue
+            if on_done:
+                on_done(u, rec, None)
+        return errors
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+        futures = {pool.submit(_run_unit, u, str(out), settings, policy_json or {}, cell_json or {}): u for u in todo}
+        while futures:
+            done, _ = wait(futures, return_when=FIRST_COMPLETED)
+            for f in done:
+                u = futures.pop(f)
+                try:
+                    rec = f.result()
+                except Exception as e:  # noqa: BLE001
+                    errors[u.key] = f"{type(e).__name__}: {e}"
+                    if on_done:
+                        on_done(u, None, errors[u.key])
+                    continue
+                if on_done:
+                    on_done(u, rec, None)
+    return errors
+
+
+@dataclass
+class Sample:
+    """One labelled candidate: its bin's view, its point, and per action the target (1 success, 0 failure) and
+    whether it is known (``mask``)."""
+
+    bin_key: str
+    view: np.ndarray
+    point: np.ndarray
+    target: np.ndarray
+    mask: np.ndarray
+    label: int | None
+
+
+def load_samples(folder: str | Path, monotone: bool = True) -> list[Sample]:
+    """The labelled candidates of a dataset folder (grasp failures left out). Tried actions are known; with
+    ``monotone`` the actions above the one that succeeded count as successes too (the original's notion of action
+    complexity: a grasp that comes out by a direct lift also comes out by a circle)."""
+    folder = Path(folder)
+    if not (folder / "dataset.json").exists():
+        raise DatasetError(f"{folder} is not a ranker dataset (no dataset.json)")
+    out: list[Sample] = []
+    for js in sorted((folder / "bins").glob("*.json")):
+        try:
+            rec = json.loads(js.read_text())
+            with np.load(js.with_suffix(".npz")) as z:
+                view, points = z["view"], z["points"]
+        except (OSError, ValueError, KeyError) as e:
+            raise DatasetError(f"cannot read the bin {js.stem} of {folder}: {e}") from e
+        for c in rec["candidates"]:
+            if c["grasp_failed"]:
+                continue
+            target = np.zeros(N_ACTIONS, np.float32)
+            mask = np.zeros(N_ACTIONS, np.float32)
+            for t in c["trials"]:
+                target[t["action"]] = float(t["success"])
+                mask[t["action"]] = 1.0
+            if monotone:
+                fails = [t["action"] for t in c["trials"] if not t["success"]]
+                if fails:  # below a failure fails too
+                    mask[: max(fails) + 1] = 1.0
+                if c["label"] is not None:  # above a success succeeds too
+                    target[c["label"]:] = 1.0
+                    mask[c["label"]:] = 1.0
+            out.append(Sample(js.stem, view, points[c["index"]], target, mask, c["label"]))
+    return out
+
+
+def dataset_summary(folder: str | Path) -> dict[str, Any]:
+    """Counts of a dataset folder: bins, candidates, grasp failures, labels by action, trials, CPU seconds."""
+    folder = Path(folder)
+    bins = cands = failed = trials = 0
+    wall = 0.0
+    labels = [0] * (N_ACTIONS + 1)  # the last: no action succeeded
+    by_bin: dict[str, int] = {}
+    for js in sorted((folder / "bins").glob("*.json")):
+        rec = json.loads(js.read_text())
+        bins += 1
+        wall += rec.get("wall_s", 0.0)
+        k = f"{rec['harness']} {rec['n']}"
+        by_bin[k] = by_bin.get(k, 0) + 1
+        for c in rec["candidates"]:
+            cands += 1
+            trials += len(c["trials"])
+            if c["grasp_failed"]:
+                failed += 1
+            else:
+                labels[N_ACTIONS if c["label"] is None else c["label"]] += 1
+    return {"bins": bins, "bins_by_kind": by_bin, "candidates": cands, "grasp_failed": failed,
+            "labelled": cands - failed, "labels_by_action": labels[:N_ACTIONS], "no_action_succeeded": labels[-1],
+            "trials": trials, "cpu_hours": round(wall / 3600, 3)}
