@@ -14,8 +14,27 @@ from harnesspick.experiments.ranker_data import (
     dataset_summary,
     label_bin,
     load_samples,
+    next_action,
     prepare_dataset,
 )
+
+
+def _search(true_label, search="bisect"):
+    """The actions tried when the lowest action that works is ``true_label`` (None: none works), monotone."""
+    known, seq = {}, []
+    while (a := next_action(known, search)) is not None:
+        known[a] = true_label is not None and a >= true_label
+        seq.append(a)
+    return seq, min((a for a, ok in known.items() if ok), default=None)
+
+
+@pytest.mark.parametrize("label", [0, 1, 2, 3, 4, 5, 6, None])
+def test_the_action_search_finds_the_lowest_working_action(label):
+    seq, found = _search(label)
+    assert found == label
+    assert len(seq) <= 5 and (len(seq) == 2 if label is None else True)
+    lin, found_lin = _search(label, "linear")
+    assert found_lin == label and lin == list(range(len(lin)))
 
 
 def _fake_bin(folder, key, cands):
@@ -73,14 +92,18 @@ def test_one_bin_labelled_in_the_cell(tmp_path):
     assert errors == {}
     rec = json.loads((tmp_path / "bins" / "medium_2_0.json").read_text())
     (c,) = rec["candidates"]
-    actions = [t["action"] for t in c["trials"]]
-    assert actions == list(range(len(actions)))
+    known: dict[int, bool] = {}
+    for t in c["trials"]:  # each trial is the one the search asks for, given the outcomes before it
+        assert t["action"] == next_action(known)
+        known[t["action"]] = t["success"]
     if not c["grasp_failed"]:
-        succ = [t["success"] for t in c["trials"]]
-        assert succ[-1] == (c["label"] is not None) and not any(succ[:-1])
+        assert next_action(known) is None
+        assert c["label"] == min((a for a, ok in known.items() if ok), default=None)
         for t in c["trials"]:
             if t["success"]:
-                assert len(t["held"]) == 1 and not t["touching"] and not t["raised"]
+                assert t["n_goal"] == 1 and t["mode"] is None  # a single pick, as the experiments count one
+            else:
+                assert t["mode"] is not None or t["n_goal"] != 1
     with np.load(tmp_path / "bins" / "medium_2_0.npz") as z:
         assert z["view"].shape == (224, 224) and z["points"].shape[1] == 2
     from harnesspick.sim.bin_store import read_bin_file

@@ -3,13 +3,16 @@
 For each bin (harness preset, count, seed) the cell captures its depth map, FGE finds ``max_grasps`` candidates and
 ``candidates`` of them are sampled (seeded). For each sampled candidate the actions are tried in order of complexity,
 0 (direct lift) .. 6 (two full helices + spin), each from the bin's saved starting state (``SimCell.reset``), with
-the same grasp and the same primitives Circle-A runs (:func:`~harnesspick.policy.closed_loop.extraction_step`),
-until one succeeds; so a label costs one trial where the direct lift works, a few where it does not.
+the same grasp and Circle-A's own attempt (:class:`~harnesspick.policy.closed_loop.OpenLoop`), until one
+succeeds; so a label costs one trial where the direct lift works, a few where it does not.
 
-**Success** (from the ground truth, after the extraction and ``hold`` s of holding still): the gripper holds exactly
-one harness, it touches no other harness, and no other harness's centre of mass rose more than 5 cm: the target hangs
-clear of every other harness. A grasp that fails (every pre-check or close failed, or nothing held) labels no action:
-it is recorded as ``grasp_failed``, since its action does not matter.
+**Success** is the method's own, from the ground truth: Circle-A's whole attempt with this grasp and this action
+(grasp, lift, circling, transport, put) is a *single pick*, exactly one harness newly in the goal bin and no other
+newly outside the bins (:func:`~harnesspick.experiments.outcomes.classify`). Judging at the lift height instead (the
+target held alone, touching no other harness) was tried first and labelled every trial of the first 10 candidates a
+failure: at the lift height a medium or long harness held near an end still reaches down into the pile, and the
+transport is what draws it clear. A grasp that fails (every pre-check or close failed, or it closed on nothing)
+labels no action: it is recorded as ``grasp_failed``, since its action does not matter.
 
 **Storage** (``DATASET_FORMAT``), one folder:
 
@@ -70,21 +73,19 @@ class LabelSettings:
     """Candidates sampled per bin, among FGE's ``max_grasps``."""
     max_grasps: int = 10
     hold: float = 0.5
-    """s the arm holds still after the extraction before the ground truth is read."""
-    rise: float = 0.05
-    """m: another harness whose centre of mass rose more than this was taken along."""
+    """s the cell runs on after the attempt before the ground truth is read (as an attempt's record does)."""
     search: str = "bisect"
     """Order of the actions tried (:func:`next_action`): ``bisect`` or ``linear``."""
 
     def __post_init__(self) -> None:
         if self.search not in ("bisect", "linear"):
             raise ValueError(f"search must be 'bisect' or 'linear', got {self.search!r}")
-        if self.candidates < 1 or self.max_grasps < 1 or self.hold < 0 or self.rise <= 0:
+        if self.candidates < 1 or self.max_grasps < 1 or self.hold < 0:
             raise ValueError(f"invalid label settings {self}")
 
     def as_dict(self) -> dict[str, Any]:
-        return {"candidates": self.candidates, "max_grasps": self.max_grasps, "hold": self.hold, "rise": self.rise,
-                "search": self.search}
+        return {"candidates": self.candidates, "max_grasps": self.max_grasps, "hold": self.hold, "search": self.search,
+                "success": "single pick"}
 
 
 class DatasetError(ValueError):
@@ -97,43 +98,28 @@ def _write_atomic(path: Path, write: Callable[[Path], Any]) -> None:
     os.replace(tmp, path)
 
 
-def _contacts_with(cell: Any, target: int) -> list[int]:
-    """Other harnesses touching harness ``target`` now."""
-    d, gh = cell.sim.data, cell.truth.geom_harness
-    g = d.contact.geom[: d.ncon]
-    a, b = gh[g[:, 0]], gh[g[:, 1]]
-    other = np.concatenate([b[a == target], a[b == target]])
-    return sorted({int(x) for x in other if x >= 0 and x != target})
-
-
 def try_action(cell: Any, cfg: Any, grasp: Any, action: int, height_map: Any,
                settings: LabelSettings | None = None) -> dict:
-    """One trial from the bin's saved starting state: ``cell.reset()``, Circle-A's grasp of ``grasp`` and its
-    extraction by ``action``, ``settings.hold`` s of holding still, then the ground truth: success when the gripper
-    holds exactly one harness that touches no other, and no other rose more than ``settings.rise``."""
-    from harnesspick.policy.closed_loop import Devices, extraction_step
+    """One trial from the bin's saved starting state: ``cell.reset()``, then Circle-A's attempt with this one grasp
+    and ``action`` (grasp, lift, circling action, transport, put: :class:`~harnesspick.policy.closed_loop.OpenLoop`),
+    judged as every attempt is (:func:`~harnesspick.experiments.outcomes.classify`): a success is a single pick,
+    exactly one harness newly in the goal bin and no other newly outside the bins."""
+    from harnesspick.experiments.outcomes import TruthTracker, classify
+    from harnesspick.policy.closed_loop import Devices, OpenLoop
 
     s = settings or LabelSettings()
     cell.reset()
-    coms0 = cell.truth.coms()
+    before = list(cell.truth.locations())
+    tracker = TruthTracker(cell)
     t_sim, t_wall = cell.time, time.perf_counter()
-    r = extraction_step(Devices.of_cell(cell), cfg, [grasp], action, height_map)
-    outcome = "extracted" if r.outcome == "unknown" else r.outcome
-    held: list[int] = []
-    touching: list[int] = []
-    raised: list[int] = []
-    ok = False
-    if outcome == "extracted":
-        cell.hold(s.hold)
-        held = cell.held("right")
-        if not held:
-            outcome = "dropped"  # closed on a harness, which did not stay in the hand
-        if len(held) == 1:
-            touching = _contacts_with(cell, held[0])
-            raised = [i for i in cell.truth.raised_since(coms0, s.rise) if i != held[0]]
-            ok = not touching and not raised
-    return {"action": action, "success": ok, "outcome": outcome, "message": r.message, "held": held,
-            "touching": touching, "raised": raised, "sim_s": round(cell.time - t_sim, 3),
+    r = OpenLoop(cfg, action=action).attempt(Devices.of_cell(cell), [grasp], tracker, action=action,
+                                              height_map=height_map)
+    cell.hold(s.hold)
+    n_goal, mode, why = classify(before, list(cell.truth.locations()), tracker.events, r.outcome)
+    grasp_failed = r.outcome in ("grasp_failed", "nothing_grasped")
+    return {"action": action, "success": n_goal == 1 and mode is None, "outcome": r.outcome, "mode": mode,
+            "why": why, "n_goal": n_goal, "grasp_failed": grasp_failed,
+            "primitives": [p.name for p in r.primitives], "sim_s": round(cell.time - t_sim, 3),
             "wall_s": round(time.perf_counter() - t_wall, 2)}
 
 
@@ -202,8 +188,8 @@ def label_bin(unit: BinUnit, settings: LabelSettings, policy_json: dict | None =
                 trials.append(t)
                 if log:
                     log(f"{unit.key} candidate {k}: action {action} {'succeeded' if t['success'] else 'failed'}"
-                        f" ({t['outcome']}, {t['sim_s']:.1f} s simulated, {t['wall_s']:.0f} s wall)")
-                if t["outcome"] in ("grasp_failed", "nothing_grasped"):
+                        f" ({t['why']}, {t['sim_s']:.1f} s simulated, {t['wall_s']:.0f} s wall)")
+                if t["grasp_failed"]:
                     grasp_failed = True
                     break
                 known[action] = bool(t["success"])
@@ -225,7 +211,6 @@ def label_bin(unit: BinUnit, settings: LabelSettings, policy_json: dict | None =
 
 def _run_unit(unit: BinUnit, out: str, settings: LabelSettings, policy_json: dict, cell_json: dict) -> dict:
     import harnesspick  # noqa: F401 - the GL backend before mujoco
-
     from harnesspick.sim.bin_store import write_bin_file
 
     record, arrays = label_bin(unit, settings, policy_json, cell_json)

@@ -524,23 +524,6 @@ def _extract(a: _Attempt, act: int | None) -> None:
         a.res.n_circle += 1
 
 
-def extraction_step(dev: Devices, cfg: PolicyConfig, candidates: Sequence[Any], action: int,
-                    height_map: HeightMap | None = None, observer: Observer | None = None) -> AttemptResult:
-    """Circle-A's grasp and extraction alone, as :class:`OpenLoop` runs them: the grasp (:func:`grasp_step`'s), the
-    lift and circling action ``action`` (0 = the direct lift). The outcome stays "unknown" when every step
-    completed, with the hand where the extraction left it (at the lift height, the harness hanging); else the
-    failure. For labelling the ranker's trials (``harnesspick.ranker.dataset``)."""
-    a = _Attempt(dev, cfg, observer)
-    try:
-        if not a.grasp_first(candidates, height_map):
-            raise a.no_grasp()
-        _extract(a, action)
-    except _End as e:
-        a.res.outcome, a.res.message = e.outcome, e.message
-    a.res.robot_time = a.now() - a.t0
-    return a.res
-
-
 class OpenLoop:
     """The open-loop baselines: grasp, lift, optional circling action, transport, put; no force feedback.
 
