@@ -2,10 +2,11 @@
 LearnedRanker`. Needs the ``[train]`` extra (``pip install -e ".[train]"``; torch is imported only here).
 
 **Network** (``ASPNetSmall``), sized for a CPU: the view is encoded once by a small ResNet-style encoder (16 / 32 /
-64 channels, three stride-2 stages: 224 -> 28 px), and every candidate is scored from the encoder's features
-bilinearly sampled at its point (``grid_sample``) together with the view's pooled features, by an MLP with one logit
-per action: P(action succeeds | view, grasp). About 0.1 M parameters and 0.3 GMAC per view, against the original's
-50-layer network at 5.5 GMAC per image and grasp.
+64 channels, one residual block per stage; 224 -> 56 -> 28 -> 14 px), and every candidate is scored from the
+encoder's features bilinearly sampled at its point (``grid_sample``, from the 28 and 14 px stages) together with the
+view's pooled features, by an MLP with one output per action: P(action succeeds | view, grasp). About 0.14 M
+parameters and 0.06 GMAC per view (all candidates of a view share it), against the original's 50-layer network at
+5.5 GMAC per image and grasp.
 
 **Training**: binary cross-entropy on the known (view, grasp, action) targets only (a mask), Adam, rotation (any
 angle) and mirror augmentation with the point moved alike (:func:`harnesspick.ranker.view.augment`). The data are
@@ -67,20 +68,27 @@ def build_network(width: int = 16) -> Any:
         def __init__(self, w: int):
             super().__init__()
             c1, c2, c3 = w, 2 * w, 4 * w
-            self.encoder = nn.Sequential(
-                nn.Conv2d(1, c1, 5, stride=2, padding=2, bias=False), nn.BatchNorm2d(c1), nn.ReLU(), Block(c1),
-                nn.Conv2d(c1, c2, 3, stride=2, padding=1, bias=False), nn.BatchNorm2d(c2), nn.ReLU(), Block(c2),
-                nn.Conv2d(c2, c3, 3, stride=2, padding=1, bias=False), nn.BatchNorm2d(c3), nn.ReLU(), Block(c3),
-            )
-            self.head = nn.Sequential(nn.Linear(2 * c3 + 2, 64), nn.ReLU(), nn.Linear(64, N_ACTIONS))
+            self.stem = nn.Sequential(  # 224 -> 56
+                nn.Conv2d(1, c1, 5, stride=2, padding=2, bias=False), nn.BatchNorm2d(c1), nn.ReLU(),
+                nn.MaxPool2d(2), Block(c1))
+            self.stage2 = nn.Sequential(  # 56 -> 28
+                nn.Conv2d(c1, c2, 3, stride=2, padding=1, bias=False), nn.BatchNorm2d(c2), nn.ReLU(), Block(c2))
+            self.stage3 = nn.Sequential(  # 28 -> 14
+                nn.Conv2d(c2, c3, 3, stride=2, padding=1, bias=False), nn.BatchNorm2d(c3), nn.ReLU(), Block(c3))
+            self.head = nn.Sequential(nn.Linear(c2 + 2 * c3 + 2, 64), nn.ReLU(), nn.Linear(64, N_ACTIONS))
 
         def forward(self, view, points):
-            feat = self.encoder(view)  # (B, C, 28, 28)
-            local = f.grid_sample(feat, points.unsqueeze(2), mode="bilinear", padding_mode="border",
-                                  align_corners=False)  # (B, C, K, 1)
-            local = local.squeeze(3).permute(0, 2, 1)  # (B, K, C)
-            glob = feat.mean(dim=(2, 3)).unsqueeze(1).expand(-1, local.shape[1], -1)
-            x = torch.cat([local, glob, points], dim=2)
+            f2 = self.stage2(self.stem(view))  # (B, 2w, 28, 28): about 8 mm per cell on a 0.4 m bin
+            f3 = self.stage3(f2)  # (B, 4w, 14, 14)
+            grid = points.unsqueeze(2)  # (B, K, 1, 2)
+
+            def at(feat):
+                s = f.grid_sample(feat, grid, mode="bilinear", padding_mode="border", align_corners=False)
+                return s.squeeze(3).permute(0, 2, 1)  # (B, K, C)
+
+            local2, local3 = at(f2), at(f3)
+            glob = f3.mean(dim=(2, 3)).unsqueeze(1).expand(-1, local3.shape[1], -1)
+            x = torch.cat([local2, local3, glob, points], dim=2)
             return torch.sigmoid(self.head(x))
 
     return ASPNetSmall(width)
