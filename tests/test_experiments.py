@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -80,7 +81,8 @@ def test_bad_experiment_files_name_the_problem_without_a_traceback(tmp_path, tex
         load_experiment(p)
     _register()
     res = CliRunner().invoke(app, ["experiment", "run", str(p), "--out", str(tmp_path / "run")])
-    assert res.exit_code == 2 and named.split(".")[-1] in res.output and "Traceback" not in res.output
+    flat = re.sub(r"[\s│╭╮╰╯─]+", "", res.output)  # Rich wraps the error box's text, inside words too
+    assert res.exit_code == 2 and re.sub(r"\s+", "", named.split(".")[-1]) in flat and "Traceback" not in flat
     assert not (tmp_path / "run").exists()
 
 

@@ -56,6 +56,9 @@ def test_training_learns_a_known_rule_exports_onnx_and_ranks_by_complexity(tmp_p
         assert (tmp_path / "model" / f).exists()
     assert set(card["data"]["held_out_bins"]).isdisjoint(
         {b for b in card["data"]["bins"] if b not in card["data"]["held_out_bins"]})
+    t2 = card["table2"]["all_bins"]["synthetic 1"]
+    assert t2["labelled"] == 0.25  # half the grasps need nothing (0), half a full helix (3 / 6)
+    assert 0.0 <= t2["predicted_top"] <= t2["predicted_mean"] <= 1.0
     ranker = LearnedRanker(tmp_path / "model" / "aspnet_small.onnx")
     # a map with a raised block on the left: the grasp on it comes first, with the direct lift
     h = np.zeros((100, 100), np.float32)

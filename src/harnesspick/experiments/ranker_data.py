@@ -367,3 +367,40 @@ def dataset_summary(folder: str | Path) -> dict[str, Any]:
     return {"bins": bins, "bins_by_kind": by_bin, "candidates": cands, "grasp_failed": failed,
             "labelled": cands - failed, "labels_by_action": labels[:N_ACTIONS], "no_action_succeeded": labels[-1],
             "trials": trials, "cpu_hours": round(wall / 3600, 3)}
+
+
+def complexity_table(folders: Sequence[str | Path], model: str | Path | None = None,
+                     bins: set[str] | None = None) -> dict[str, dict[str, Any]]:
+    """The paper's Table II from a dataset: per harness and count, the normalised action complexity (the lowest
+    working action / 6; a grasp that no action extracts counts 1) of the labelled candidates (``labelled``) and, with
+    ``model``, as the model predicts it for the grasp it ranks first in each bin (``predicted_top``) and on average over
+    all of a bin's FGE candidates (``predicted_mean``). ``bins``: only these bin keys (e.g. the held-out ones)."""
+    from harnesspick.ranker.onnx_ranker import LearnedRanker, action_complexity
+
+    ranker = LearnedRanker(model) if model is not None else None
+    rows: dict[str, dict[str, list[float]]] = {}
+    for folder in folders:
+        for js in sorted((Path(folder) / "bins").glob("*.json")):
+            if bins is not None and js.stem not in bins:
+                continue
+            rec = json.loads(js.read_text())
+            key = f"{rec['harness']} {rec['n']}"
+            row = rows.setdefault(key, {"labelled": [], "predicted_top": [], "predicted_mean": [], "bins": []})
+            row["bins"].append(1.0)
+            for c in rec["candidates"]:
+                if not c["grasp_failed"]:
+                    row["labelled"].append(1.0 if c["label"] is None else c["label"] / 6)
+            if ranker is not None:
+                with np.load(js.with_suffix(".npz")) as z:
+                    p = ranker.predict_points(z["view"], z["points"])
+                cx = np.minimum(action_complexity(p, ranker.threshold), 6) / 6
+                if len(cx):
+                    row["predicted_top"].append(float(cx.min()))
+                    row["predicted_mean"].append(float(cx.mean()))
+    out: dict[str, dict[str, Any]] = {}
+    for key, row in sorted(rows.items(), key=lambda kv: (kv[0].split()[0], int(kv[0].split()[1]))):
+        out[key] = {"bins": len(row["bins"]), "labelled_candidates": len(row["labelled"])}
+        for k in ("labelled", "predicted_top", "predicted_mean"):
+            if row[k]:
+                out[key][k] = round(float(np.mean(row[k])), 3)
+    return out

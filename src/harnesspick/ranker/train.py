@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from harnesspick.experiments.ranker_data import N_ACTIONS, Sample, dataset_summary, load_samples
+from harnesspick.experiments.ranker_data import N_ACTIONS, Sample, complexity_table, dataset_summary, load_samples
 from harnesspick.ranker.view import HEIGHT_SCALE, VIEW_SIZE, augment
 
 MODEL_VERSION = 1
@@ -245,6 +245,8 @@ def train(data: Sequence[str | Path], out: str | Path, settings: TrainSettings |
                  "samples_train": len(train_s), "samples_held_out": len(val_s)},
         "settings": {k: v for k, v in s.__dict__.items()},
         "metrics": {"held_out": final_val, "train": {k: v for k, v in final_train.items() if k != "reliability"}},
+        "table2": {"all_bins": complexity_table(data, onnx_path),
+                   "held_out_bins": complexity_table(data, onnx_path, {x.bin_key for x in val_s})},
         "parameters": int(sum(p.numel() for p in net.parameters())),
         "train_wall_s": round(time.perf_counter() - t0, 1),
     }
