@@ -497,3 +497,25 @@ def test_the_two_arms_collide_with_each_other_and_the_right_wrist_feels_it():
     assert np.linalg.norm(sim.data.sensor("rwrist_force").data - f0) > 5.0
     d_hands = np.linalg.norm(sim.data.site("rtcp").xpos - sim.data.site("ltcp").xpos)
     assert d_hands > 0.10  # pushed apart, not through: 110 mm hands keep their centres >= ~110 mm apart
+
+
+def test_an_infeasible_ik_step_ends_the_solve_instead_of_raising(monkeypatch):
+    """When the IK's limits admit no step (mink raises NoSolutionFound), the solve ends where it is with the error
+    reported, so the motion is refused like any unreachable target instead of crashing the attempt."""
+    import mink
+    from mink.exceptions import NoSolutionFound
+    from scipy.spatial.transform import Rotation
+
+    from harnesspick.sim.arm_ik import _ArmIK
+    from harnesspick.sim.control_config import ControlConfig
+    from harnesspick.sim.robot_model import RobotConfig
+
+    ik = _ArmIK("right", RobotConfig(), ControlConfig())
+    q0 = ik.conf.q[ik.arm_q].copy()
+
+    def no_step(*a, **k):
+        raise NoSolutionFound("daqp")
+
+    monkeypatch.setattr(mink, "solve_ik", no_step)
+    q, pos_err, _ = ik.solve(np.array([0.4, -0.2, 0.1]), Rotation.identity(), 20)
+    assert np.allclose(q, q0) and pos_err > 0.01

@@ -12,7 +12,8 @@ newly outside the bins (:func:`~harnesspick.experiments.outcomes.classify`). Jud
 target held alone, touching no other harness) was tried first and labelled every trial of the first 10 candidates a
 failure: at the lift height a medium or long harness held near an end still reaches down into the pile, and the
 transport is what draws it clear. A grasp that fails (every pre-check or close failed, or it closed on nothing)
-labels no action: it is recorded as ``grasp_failed``, since its action does not matter.
+labels no action: it is recorded as ``grasp_failed``, since its action does not matter. A trial that crashes (the
+simulation diverged, an error) ends its candidate unlabelled, with the error in the record (``error``).
 
 **Storage** (``DATASET_FORMAT``), one folder:
 
@@ -112,9 +113,16 @@ def try_action(cell: Any, cfg: Any, grasp: Any, action: int, height_map: Any,
     before = list(cell.truth.locations())
     tracker = TruthTracker(cell)
     t_sim, t_wall = cell.time, time.perf_counter()
-    r = OpenLoop(cfg, action=action).attempt(Devices.of_cell(cell), [grasp], tracker, action=action,
-                                              height_map=height_map)
-    cell.hold(s.hold)
+    try:
+        r = OpenLoop(cfg, action=action).attempt(Devices.of_cell(cell), [grasp], tracker, action=action,
+                                                  height_map=height_map)
+        cell.hold(s.hold)
+    except Exception as e:  # noqa: BLE001 - a diverged simulation or a crash labels nothing; the record says why
+        from harnesspick.sim.engine import SimulationDiverged
+
+        return {"action": action, "success": False, "error": f"{type(e).__name__}: {e}",
+                "outcome": "diverged" if isinstance(e, SimulationDiverged) else "error", "grasp_failed": False,
+                "sim_s": round(cell.time - t_sim, 3), "wall_s": round(time.perf_counter() - t_wall, 2)}
     n_goal, mode, why = classify(before, list(cell.truth.locations()), tracker.events, r.outcome)
     grasp_failed = r.outcome in ("grasp_failed", "nothing_grasped")
     return {"action": action, "success": n_goal == 1 and mode is None, "outcome": r.outcome, "mode": mode,
@@ -183,6 +191,7 @@ def label_bin(unit: BinUnit, settings: LabelSettings, policy_json: dict | None =
             label = None
             grasp_failed = False
             known: dict[int, bool] = {}
+            error = None
             while (action := next_action(known, settings.search)) is not None:
                 t = try_action(cell, cfg, g, action, hm, settings)
                 trials.append(t)
@@ -192,11 +201,14 @@ def label_bin(unit: BinUnit, settings: LabelSettings, policy_json: dict | None =
                 if t["grasp_failed"]:
                     grasp_failed = True
                     break
+                if "error" in t:  # not a physical outcome: this candidate gets no label
+                    error = t["error"]
+                    break
                 known[action] = bool(t["success"])
-            if not grasp_failed:
+            if not grasp_failed and error is None:
                 label = lowest_success(known)
             cands.append({"index": k, "fge_rank": k, "u": float(g.u), "v": float(g.v), "angle": float(g.angle),
-                          "fge_score": float(g.score), "grasp_failed": grasp_failed, "label": label,
+                          "fge_score": float(g.score), "grasp_failed": grasp_failed, "error": error, "label": label,
                           "trials": trials})
         record = {"format": DATASET_FORMAT, "harness": unit.harness, "n": unit.n, "seed": unit.seed,
                   "fge_message": res.message, "n_grasps": len(grasps), "candidates": cands,
@@ -326,7 +338,7 @@ def load_samples(folder: str | Path, monotone: bool = True) -> list[Sample]:
         except (OSError, ValueError, KeyError) as e:
             raise DatasetError(f"cannot read the bin {js.stem} of {folder}: {e}") from e
         for c in rec["candidates"]:
-            if c["grasp_failed"]:
+            if c["grasp_failed"] or c.get("error"):
                 continue
             target = np.zeros(N_ACTIONS, np.float32)
             mask = np.zeros(N_ACTIONS, np.float32)
@@ -347,7 +359,7 @@ def load_samples(folder: str | Path, monotone: bool = True) -> list[Sample]:
 def dataset_summary(folder: str | Path) -> dict[str, Any]:
     """Counts of a dataset folder: bins, candidates, grasp failures, labels by action, trials, CPU seconds."""
     folder = Path(folder)
-    bins = cands = failed = trials = 0
+    bins = cands = failed = errors = trials = 0
     wall = 0.0
     labels = [0] * (N_ACTIONS + 1)  # the last: no action succeeded
     by_bin: dict[str, int] = {}
@@ -362,10 +374,13 @@ def dataset_summary(folder: str | Path) -> dict[str, Any]:
             trials += len(c["trials"])
             if c["grasp_failed"]:
                 failed += 1
+            elif c.get("error"):
+                errors += 1
             else:
                 labels[N_ACTIONS if c["label"] is None else c["label"]] += 1
     return {"bins": bins, "bins_by_kind": by_bin, "candidates": cands, "grasp_failed": failed,
-            "labelled": cands - failed, "labels_by_action": labels[:N_ACTIONS], "no_action_succeeded": labels[-1],
+            "errors": errors, "labelled": cands - failed - errors, "labels_by_action": labels[:N_ACTIONS],
+            "no_action_succeeded": labels[-1],
             "trials": trials, "cpu_hours": round(wall / 3600, 3)}
 
 
@@ -388,7 +403,7 @@ def complexity_table(folders: Sequence[str | Path], model: str | Path | None = N
             row = rows.setdefault(key, {"labelled": [], "predicted_top": [], "predicted_mean": [], "bins": []})
             row["bins"].append(1.0)
             for c in rec["candidates"]:
-                if not c["grasp_failed"]:
+                if not c["grasp_failed"] and not c.get("error"):
                     row["labelled"].append(1.0 if c["label"] is None else c["label"] / 6)
             if ranker is not None:
                 with np.load(js.with_suffix(".npz")) as z:

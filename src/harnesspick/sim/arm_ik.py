@@ -13,6 +13,7 @@ import copy
 import mink
 import mujoco
 import numpy as np
+from mink.exceptions import NoSolutionFound
 from scipy.spatial.transform import Rotation
 
 from harnesspick.devices.interfaces import ArmSide, as_rotation, as_wxyz
@@ -85,9 +86,16 @@ class _ArmIK:
             e = self.task.compute_error(self.conf)
             if np.linalg.norm(e[:3]) < c.ik_pos_tol and np.linalg.norm(e[3:]) < c.ik_rot_tol:
                 break
-            v = mink.solve_ik(
-                self.conf, [self.task], 1.0, "daqp", damping=1e-6, limits=self.limits, constraints=self.constraints
-            )
+            try:
+                v = mink.solve_ik(
+                    self.conf, [self.task], 1.0, "daqp", damping=1e-6, limits=self.limits,
+                    constraints=self.constraints,
+                )
+            except NoSolutionFound:
+                # The limits admit no step from here (e.g. a collision limit already violated by the state the arm
+                # was left in): the solve ends where it is, and its error says the target was not reached, so the
+                # move is refused ("ik") as any unreachable target is, instead of the attempt crashing.
+                break
             self.conf.integrate_inplace(v, 1.0)
         e = self.task.compute_error(self.conf)
         return self.conf.q[self.arm_q].copy(), float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
