@@ -215,7 +215,7 @@ def test_the_report_of_a_run(tiny, tmp_path):
     _, ref = tiny
     md = write_report(ref, tmp_path / "report").read_text()
     assert "| medium | standard | Lift-G | 3 |" in md
-    assert "Table II" in md and "issue 24" in md
+    assert "Table II" in md and "docs/ranker.md" in md
     assert "(a) a clean lift" in md or "not found in the records: (a)" in md
     assert "not found in the records" in md  # a Lift-G run holds no stops
     assert "no swing in the records" in md and "no circle in the records" in md

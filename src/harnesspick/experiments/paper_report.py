@@ -288,10 +288,17 @@ def write_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
             all_recs += recs
     done = len(all_recs)
     planned = sum(u["attempts"] for u in manifest["units"])
+    rankers = sorted({str(x.get("ranker")) for x in all_recs if str(x.get("method", "")).endswith("-A")})
+    if not rankers:
+        ranker_note = "No -A method's attempt is recorded."
+    elif rankers == ["fge-order-stand-in"]:
+        ranker_note = ("Methods ending in -A ran the stand-in ranker (FGE order, Circle-A's default action): no learned"
+                       " ranker model was shipped or given (`docs/ranker.md`).")
+    else:
+        ranker_note = f"Methods ending in -A ran the ranker(s) {', '.join(rankers)} (`docs/ranker.md`)."
     md = [f"# Experiment {manifest['experiment']!r}: the cell beside the paper", "",
           f"Run folder `{run_dir}`, scale {manifest['scale']:g}; {done} attempts recorded (at most {planned} "
-          f"planned; emptying bins end when empty). Methods ending in -A run the stand-in ranker today "
-          f"(FGE order, Circle-A's default action) until the learned ranker (ASPNet, issue 24) exists.", ""]
+          f"planned; emptying bins end when empty). {ranker_note}", ""]
     if manifest.get("description"):
         md += [manifest["description"], ""]
     md += ["## Table I: success rate", "",
@@ -299,7 +306,8 @@ def write_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
            "no circle, swing or regrasp). The paper does not define its columns; in its open-loop rows they count the "
            "successful attempts. 95 % interval: Wilson score.", "", *table1(manifest, rows), "",
            "## Table II: normalised action complexity", "",
-           "Not reported: it needs the learned ranker (ASPNet, issue 24); the stand-in ranker predicts nothing.", "",
+           "Not reported here: the records do not hold the ranker's predictions. A trained model's card holds Table II"
+           " on its data (`harnesspick ranker train`, `docs/ranker.md`); the stand-in ranker predicts nothing.", "",
            "## Table III: failure modes", "",
            "Ours-G and Ours-A attempts pooled per harness type, k/N of their attempts.", "",
            *table3(manifest, rows), ""]
