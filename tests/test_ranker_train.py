@@ -47,8 +47,8 @@ def test_training_learns_a_known_rule_exports_onnx_and_ranks_by_complexity(tmp_p
     from harnesspick.ranker.train import TrainSettings, train
 
     data = tmp_path / "data"
-    _synthetic_dataset(data)
-    card = train([data], tmp_path / "model", TrainSettings(epochs=12, batch=16, lr=3e-3, threads=1), command="test",
+    _synthetic_dataset(data, bins=20)
+    card = train([data], tmp_path / "model", TrainSettings(epochs=8, batch=16, lr=3e-3, threads=1), command="test",
                  log=lambda *a: None)
     held = card["metrics"]["held_out"]
     assert held["n"] > 0 and held["auc"] > 0.9, held  # the rule is learnt on bins it never saw

@@ -245,12 +245,14 @@ def train(data: Sequence[str | Path], out: str | Path, settings: TrainSettings |
                  "samples_train": len(train_s), "samples_held_out": len(val_s)},
         "settings": {k: v for k, v in s.__dict__.items()},
         "metrics": {"held_out": final_val, "train": {k: v for k, v in final_train.items() if k != "reliability"}},
-        "table2": {"all_bins": complexity_table(data, onnx_path),
-                   "held_out_bins": complexity_table(data, onnx_path, {x.bin_key for x in val_s})},
         "parameters": int(sum(p.numel() for p in net.parameters())),
         "train_wall_s": round(time.perf_counter() - t0, 1),
     }
-    (out / "aspnet_small.json").write_text(json.dumps(card, indent=1))
+    card_path = out / "aspnet_small.json"
+    card_path.write_text(json.dumps(card, indent=1))  # the ranker loads its model with its card
+    card["table2"] = {"all_bins": complexity_table(data, onnx_path),
+                      "held_out_bins": complexity_table(data, onnx_path, {x.bin_key for x in val_s})}
+    card_path.write_text(json.dumps(card, indent=1))
     (out / "metrics.json").write_text(json.dumps({"history": history, "held_out": final_val}, indent=1))
     plot_training(history, final_val, out / "training.png")
     return card
