@@ -50,6 +50,8 @@ def dataset_command(
     candidates: int = typer.Option(3, "--candidates", min=1, help="candidates labelled per bin"),
     max_grasps: int = typer.Option(10, "--max-grasps", min=1, help="FGE candidates the labelled ones are drawn from"),
     workers: int = typer.Option(1, "--workers", "-j", min=1, help="worker processes"),
+    all_candidates: bool = typer.Option(False, "--all-candidates", help="draw among all FGE candidates, also those"
+                                        " the policy's pre-check refuses (they label nothing)"),
     search: str = typer.Option("bisect", "--search", help="order of the actions tried: bisect (at most 5 trials"
                                " per candidate, assumes monotone complexity) or linear (0, 1, 2, ...)"),
     cell: Path | None = typer.Option(None, "--cell", help="cell config file (YAML/JSON)"),
@@ -64,7 +66,8 @@ def dataset_command(
     policy_json = _config_json(config, "policy")
     units = [BinUnit(h, k, s) for s in seed_list for h in harness for k in n]  # by seed: every kind early
     try:
-        settings = LabelSettings(candidates=candidates, max_grasps=max_grasps, search=search)
+        settings = LabelSettings(candidates=candidates, max_grasps=max_grasps, search=search,
+                                 executable_only=not all_candidates)
     except ValueError as e:
         raise typer.BadParameter(str(e)) from e
     cols = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),

@@ -1,10 +1,11 @@
 """Self-labelled data for the learned ranker (issue 24): Circle-A's actions tried in the cell from one saved state.
 
 For each bin (harness preset, count, seed) the cell captures its depth map, FGE finds ``max_grasps`` candidates and
-``candidates`` of them are sampled (seeded). For each sampled candidate the actions are tried in order of complexity,
-0 (direct lift) .. 6 (two full helices + spin), each from the bin's saved starting state (``SimCell.reset``), with
-the same grasp and Circle-A's own attempt (:class:`~harnesspick.policy.closed_loop.OpenLoop`), until one
-succeeds; so a label costs one trial where the direct lift works, a few where it does not.
+``candidates`` of them are drawn (seeded; by default among those the policy's pre-check passes). For each drawn
+candidate the actions are tried in order of complexity, 0 (direct lift) .. 6 (two full helices + spin), each from the
+bin's saved starting state (``SimCell.reset``), with the same grasp and Circle-A's own attempt
+(:class:`~harnesspick.policy.closed_loop.OpenLoop`), until one succeeds; so a label costs one trial where the direct
+lift works, a few where it does not.
 
 **Success** is the method's own, from the ground truth: Circle-A's whole attempt with this grasp and this action
 (grasp, lift, circling, transport, put) is a *single pick*, exactly one harness newly in the goal bin and no other
@@ -77,6 +78,9 @@ class LabelSettings:
     """s the cell runs on after the attempt before the ground truth is read (as an attempt's record does)."""
     search: str = "bisect"
     """Order of the actions tried (:func:`next_action`): ``bisect`` or ``linear``."""
+    executable_only: bool = True
+    """Draw only candidates the policy's pre-check passes (IK of the approach and grasp, the hand's swept volume):
+    the others cost no motion in an attempt and label nothing (``skipped``, with the reason, in the bin's record)."""
 
     def __post_init__(self) -> None:
         if self.search not in ("bisect", "linear"):
@@ -86,7 +90,7 @@ class LabelSettings:
 
     def as_dict(self) -> dict[str, Any]:
         return {"candidates": self.candidates, "max_grasps": self.max_grasps, "hold": self.hold, "search": self.search,
-                "success": "single pick"}
+                "success": "single pick", "executable_only": self.executable_only}
 
 
 class DatasetError(ValueError):
@@ -177,7 +181,24 @@ def label_bin(unit: BinUnit, settings: LabelSettings, policy_json: dict | None =
         hm, res = detect_candidates(cell.camera, cfg, max_grasps=settings.max_grasps)
         grasps = list(res.grasps)
         rng = np.random.default_rng([unit.seed, unit.n, 24])
-        picked = sorted(rng.choice(len(grasps), size=min(settings.candidates, len(grasps)), replace=False).tolist())
+        order = rng.permutation(len(grasps)).tolist()
+        skipped: dict[int, str] = {}
+        if settings.executable_only:
+            from harnesspick.policy.closed_loop import Devices, precheck_grasp
+
+            dev = Devices.of_cell(cell)
+            picked = []
+            for k in order:
+                why = precheck_grasp(dev, cfg, grasps[k], hm)
+                if why:
+                    skipped[k] = why
+                    continue
+                picked.append(k)
+                if len(picked) == settings.candidates:
+                    break
+            picked.sort()
+        else:
+            picked = sorted(order[: settings.candidates])
         uv = np.array([[g.u, g.v] for g in grasps], np.float64).reshape(-1, 2)
         arrays = {
             "view": model_view(hm), "height": hm.height.astype(np.float32), "m_per_px": np.float64(hm.m_per_px),
@@ -212,6 +233,7 @@ def label_bin(unit: BinUnit, settings: LabelSettings, policy_json: dict | None =
                           "trials": trials})
         record = {"format": DATASET_FORMAT, "harness": unit.harness, "n": unit.n, "seed": unit.seed,
                   "fge_message": res.message, "n_grasps": len(grasps), "candidates": cands,
+                  "skipped": {str(k): v for k, v in skipped.items()},
                   "bin_stats": {k: v for k, v in cell.bin.stats.items() if isinstance(v, (int, float, str))},
                   "wall_s": round(time.perf_counter() - t0, 1)}
         record["bin_meta"] = {"n": cell.bin.n, "seed": cell.bin.seed, "rest_seed": cell.bin.rest_seed,

@@ -319,6 +319,15 @@ class _Attempt:
         self.res.robot_time = self.now() - self.t0
 
 
+def precheck_grasp(dev: Devices, cfg: PolicyConfig, candidate: Any, height_map: HeightMap | None = None) -> str:
+    """Why a grasp candidate cannot be executed ('' = it can), asked as an attempt asks it before any motion (the
+    arm's IK for the approach and grasp poses, the hand's swept volume on the descent). Moves nothing."""
+    pose = candidate.pose if hasattr(candidate, "pose") else candidate
+    if pose is None:
+        return "no base-frame pose"
+    return _Attempt(dev, cfg, None).precheck(pose, height_map)[0]
+
+
 def grasp_step(dev: Devices, cfg: PolicyConfig, candidates: Sequence[Any], height_map: HeightMap | None = None,
                observer: Observer | None = None) -> AttemptResult:
     """The grasp of an attempt alone, as both policies run it (pre-check, tries, empty-close detection): outcome
