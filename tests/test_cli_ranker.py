@@ -78,3 +78,19 @@ def test_a_trained_model_ranks_a_real_depth_map(tmp_path):
     assert out.stat().st_size > 10_000 and "1. FGE rank" in res.output
     card = json.loads((tmp_path / "model" / "aspnet_small.json").read_text())
     assert card["input"]["view_size"] == 224
+
+
+def test_an_experiment_with_a_ranker_that_does_not_load_is_refused_before_it_runs(tmp_path):
+    exp = tmp_path / "e.yaml"
+    exp.write_text("name: e\nranker: models/none.onnx\nrows:\n"
+                   "  - {task: fresh, method: Circle-A, n_objects: 3, attempts: 1}\n")
+    res = runner.invoke(app, ["experiment", "run", str(exp), "--out", str(tmp_path / "run")])
+    assert res.exit_code == 2 and "norankermodel" in _text(res)
+    assert not (tmp_path / "run").exists()
+    from harnesspick.experiments.experiment_file import load_experiment
+    from harnesspick.experiments.units import plan_units
+
+    e = load_experiment(exp)
+    assert e.ranker_ref() == str((tmp_path / "models" / "none.onnx").resolve())
+    (unit,) = plan_units(e, {}, {})
+    assert unit["ranker"] == e.ranker_ref()

@@ -48,6 +48,14 @@ def run_command(
         exp = scaled(load_experiment(experiment), scale)
     except ExperimentFileError as e:
         raise typer.BadParameter(str(e), param_hint="'EXPERIMENT'") from None
+    if exp.ranker is not None:
+        from harnesspick.policy.methods import ranker_by_name
+        from harnesspick.ranker.onnx_ranker import RankerModelError
+
+        try:
+            ranker_by_name(exp.ranker_ref() or "learned")  # a model that does not load is named now, not in a worker
+        except RankerModelError as e:
+            raise typer.BadParameter(str(e), param_hint="'EXPERIMENT' (its ranker)") from None
     if backend == "ray" or address:
         from harnesspick.experiments.parallel import ray_available
 

@@ -98,6 +98,9 @@ class Experiment(ConfigModel):
     preset: Literal["paper", "original"] = "paper"
     policy: str | None = Field(default=None, description="policy config file (relative to the experiment file)")
     cell: str | None = Field(default=None, description="cell config file (relative to the experiment file)")
+    ranker: str | None = Field(default=None, description="the -A methods' ranker: learned, stand-in or an .onnx model"
+                               " (relative to the experiment file); default: learned where a model is shipped, else"
+                               " stand-in (docs/ranker.md)")
     rows: list[Row] = Field(min_length=1)
     paper_failure_modes: dict[str, dict[str, str]] = Field(
         default_factory=dict, description="Table III as the paper prints it: {harness: {mode: 'k/N'}}")
@@ -111,6 +114,13 @@ class Experiment(ConfigModel):
         if dup:
             raise ValueError(f"row ids must be unique; repeated: {', '.join(dup)} (give each row an 'id')")
         return self
+
+    def ranker_ref(self) -> str | None:
+        """The ranker by name, or its model path resolved against the experiment file's folder."""
+        if self.ranker is None or self.ranker in ("learned", "stand-in"):
+            return self.ranker
+        p = Path(self.ranker)
+        return str(p if p.is_absolute() or not self.source else (Path(self.source).parent / p).resolve())
 
     def config_path(self, which: str) -> Path | None:
         """The policy or cell config file, resolved against the experiment file's folder."""

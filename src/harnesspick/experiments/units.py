@@ -42,11 +42,14 @@ def chain_seed(row: Row, k: int, cell_dump: dict) -> int:
 
 def plan_units(exp: Experiment, policy_dump: dict, cell_dump: dict) -> list[dict]:
     """The units of every row, in row order: dicts with ``row``, ``unit``, ``method``, ``task``, ``harness``,
-    ``n_objects``, ``seed`` (the unit's run seed), ``attempts`` and the policy and cell configs (JSON dumps)."""
+    ``n_objects``, ``seed`` (the unit's run seed), ``attempts``, the policy and cell configs (JSON dumps) and, for
+    the -A methods of an experiment that names one, ``ranker``."""
     units = []
     for row in exp.rows:
         base = {"row": row.id, "method": row.method, "task": row.task, "harness": row.harness,
                 "n_objects": row.n_objects, "policy": policy_dump, "cell": cell_dump}
+        if exp.ranker is not None and row.method.endswith("-A"):
+            base["ranker"] = exp.ranker_ref()
         if row.task == "emptying":
             for b in range(row.bins):
                 units.append({**base, "unit": f"bin{b:02d}", "seed": row.seed + b, "attempts": row.per_bin})
@@ -80,7 +83,7 @@ def run_unit(unit: dict, run_dir: str) -> dict:
         recs = run_attempts(unit["method"], unit["attempts"], out, harness=unit["harness"],
                             n_objects=unit["n_objects"], seed=unit["seed"], task=unit["task"],
                             cfg=PolicyConfig.model_validate(unit["policy"]),
-                            cell_cfg=CellConfig.model_validate(unit["cell"]))
+                            cell_cfg=CellConfig.model_validate(unit["cell"]), ranker=unit.get("ranker"))
     return {"row": unit["row"], "unit": unit["unit"], "attempts": len(recs),
             "successes": sum(bool(r["truth"] and r["truth"]["success"]) for r in recs),
             "wall_s": time.perf_counter() - tic}
