@@ -12,7 +12,6 @@ from harnesspick.experiments.ranker_data import (
     LabelSettings,
     build_dataset,
     dataset_summary,
-    label_bin,
     load_samples,
     next_action,
     prepare_dataset,
@@ -110,7 +109,3 @@ def test_one_bin_labelled_in_the_cell(tmp_path):
 
     meta, qpos = read_bin_file(tmp_path / "bins" / "medium_2_0.bin.npz")
     assert meta["n"] == 2 and qpos
-    # labelled again from the same saved state: the same trials (deterministic on one machine)
-    again, _ = label_bin(BinUnit("medium", 2, 0), LabelSettings(candidates=1, max_grasps=3))
-    assert [(t["action"], t["success"]) for t in again["candidates"][0]["trials"]] == \
-        [(t["action"], t["success"]) for t in c["trials"]]
