@@ -86,7 +86,8 @@ def dataset_command(
             if err:
                 prog.console.print(f"[red]{u.key}: {err}")
             else:
-                labels["n"] += sum(c["label"] is not None for c in rec["candidates"])
+                labels["n"] += sum(not c["grasp_failed"] and not c.get("error") for c in rec["candidates"])
+                prog.update(task, description=f"bins labelled ({labels['n']} grasps labelled this run)")
             prog.advance(task)
 
         errors = build_dataset(out, todo, settings, workers=workers, policy_json=policy_json, cell_json=cell_json,
