@@ -260,13 +260,21 @@ def train(data: Sequence[str | Path], out: str | Path, settings: TrainSettings |
 
 def export_onnx(net: Any, path: Path) -> None:
     """The network as ONNX: inputs ``view`` (1, 1, 224, 224) and ``points`` (1, K, 2), output ``probs`` (1, K, 7)."""
+    import logging
+
     torch = _torch()
     net.eval()
+    # the exporter logs a warning per torchvision operator it cannot register (none is used here)
+    logging.getLogger("torch.onnx").setLevel(logging.ERROR)
     v = torch.zeros(1, 1, VIEW_SIZE, VIEW_SIZE)
     p = torch.zeros(1, 5, 2)
-    torch.onnx.export(net, (v, p), str(path), input_names=["view", "points"], output_names=["probs"],
-                      dynamic_shapes=({}, {1: torch.export.Dim("k", min=1, max=4096)}), dynamo=True,
-                      opset_version=18, external_data=False, verbose=False)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)  # deprecations inside torch.export, not in this code
+        torch.onnx.export(net, (v, p), str(path), input_names=["view", "points"], output_names=["probs"],
+                          dynamic_shapes=({}, {1: torch.export.Dim("k", min=1, max=4096)}), dynamo=True,
+                          opset_version=18, external_data=False, verbose=False)
 
 
 def plot_training(history: list[dict], val: dict, path: Path) -> None:
