@@ -275,6 +275,19 @@ def export_onnx(net: Any, path: Path) -> None:
         torch.onnx.export(net, (v, p), str(path), input_names=["view", "points"], output_names=["probs"],
                           dynamic_shapes=({}, {1: torch.export.Dim("k", min=1, max=4096)}), dynamo=True,
                           opset_version=18, external_data=False, verbose=False)
+    # the exported graph must compute what the network does (checked on a random view and 7 points)
+    import onnxruntime as ort
+
+    g = torch.Generator().manual_seed(0)
+    v = torch.rand(1, 1, VIEW_SIZE, VIEW_SIZE, generator=g) * 0.8
+    p = torch.rand(1, 7, 2, generator=g) * 1.8 - 0.9
+    with torch.no_grad():
+        ref = net(v, p).numpy()
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    (got,) = sess.run(None, {"view": v.numpy(), "points": p.numpy()})
+    err = float(np.abs(np.asarray(got) - ref).max())
+    if err > 1e-4:
+        raise RuntimeError(f"the ONNX export of the ranker differs from the network by {err:.2e}: not saved as good")
 
 
 def plot_training(history: list[dict], val: dict, path: Path) -> None:
