@@ -192,9 +192,16 @@ def show_command(
     ranked = ranker.rank(hm, cands)
     p = ranker.predict(hm, cands)
     save_comparison(out, hm, cands, ranked, f"{title} (model {ranker.name})")
+    from rich.table import Table
+
+    table = Table(title=f"ranker order ({ranker.name}): P(single pick) per action; act = the action suggested",
+                  caption="actions: " + ", ".join(f"{a} {n}" for a, n in enumerate(ACTION_NAMES)))
+    for col in ("#", "FGE", "u,v px", "act", *(f"P{a}" for a in range(7))):
+        table.add_column(col, justify="right")
     for i, r in enumerate(ranked):
         k = cands.index(r.grasp)
         act = r.action if r.action is not None else 0
-        console.print(f"{i + 1}. FGE rank {k + 1} at (u {r.grasp.u:.0f}, v {r.grasp.v:.0f}): action {act}"
-                      f" ({ACTION_NAMES[act]}), P = " + " ".join(f"{x:.2f}" for x in p[k]))
+        table.add_row(str(i + 1), str(k + 1), f"{r.grasp.u:.0f},{r.grasp.v:.0f}", str(act),
+                      *(f"{x:.2f}" for x in p[k]))
+    console.print(table)
     console.print(f"wrote {out}")
