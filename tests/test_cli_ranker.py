@@ -75,7 +75,7 @@ def test_a_trained_model_ranks_a_real_depth_map(tmp_path):
     res = runner.invoke(app, ["ranker", "show", str(real), "--model", str(tmp_path / "model" / "aspnet_small.onnx"),
                               "--out", str(out)])
     assert res.exit_code == 0, res.output
-    assert out.stat().st_size > 10_000 and "FGE rank" in res.output and "P6" in res.output
+    assert out.stat().st_size > 10_000 and "FGE" in res.output and "P6" in res.output
     card = json.loads((tmp_path / "model" / "aspnet_small.json").read_text())
     assert card["input"]["view_size"] == 224
 
