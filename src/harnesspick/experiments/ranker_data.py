@@ -20,8 +20,9 @@ simulation diverged, an error) ends its candidate unlabelled, with the error in 
 
 * ``dataset.json``: the format, the package version, the policy and cell settings (their JSON) and the bins asked for;
 * ``bins/<harness>_<n>_<seed>.npz``: ``view`` (224 x 224 float32, :func:`harnesspick.ranker.view.model_view`),
-  ``height`` (the policy's height map, m, float32), ``m_per_px``, the candidates' ``uv`` (pixels of ``height``),
-  ``points`` (normalised view coordinates), ``angle`` (rad), ``fge_score``;
+  ``height`` (the policy's height map, m, float16: 0.1 mm steps at the rim's height), ``m_per_px``, the
+  candidates' ``uv`` (pixels of ``height``), ``points`` (normalised view coordinates), ``angle`` (rad),
+  ``fge_score``;
 * ``bins/<harness>_<n>_<seed>.bin.npz``: the settled bin itself, in the bin store's format
   (:func:`harnesspick.sim.bin_store.read_bin_file`), so every sample is regenerated from exactly its starting state
   on any machine (a pour is chaotic: the same seed pours another bin elsewhere);
@@ -201,7 +202,7 @@ def label_bin(unit: BinUnit, settings: LabelSettings, policy_json: dict | None =
             picked = sorted(order[: settings.candidates])
         uv = np.array([[g.u, g.v] for g in grasps], np.float64).reshape(-1, 2)
         arrays = {
-            "view": model_view(hm), "height": hm.height.astype(np.float32), "m_per_px": np.float64(hm.m_per_px),
+            "view": model_view(hm), "height": hm.height.astype(np.float16), "m_per_px": np.float64(hm.m_per_px),
             "uv": uv, "points": view_points(hm.shape, uv),
             "angle": np.array([g.angle for g in grasps]), "fge_score": np.array([g.score for g in grasps]),
         }
