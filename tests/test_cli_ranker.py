@@ -94,3 +94,12 @@ def test_an_experiment_with_a_ranker_that_does_not_load_is_refused_before_it_run
     assert e.ranker_ref() == str((tmp_path / "models" / "none.onnx").resolve())
     (unit,) = plan_units(e, {}, {})
     assert unit["ranker"] == e.ranker_ref()
+
+
+def test_without_a_shipped_model_the_a_methods_use_the_named_stand_in(monkeypatch, tmp_path):
+    import harnesspick.ranker.onnx_ranker as onnx_ranker
+    from harnesspick.policy.methods import make_method, ranker_by_name
+
+    monkeypatch.setattr(onnx_ranker, "shipped_model_path", lambda: tmp_path / "absent.onnx")
+    assert make_method("Ours-A").ranker.name == "fge-order-stand-in"
+    assert ranker_by_name("stand-in", 2).rank(None, []) == []

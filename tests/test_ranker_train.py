@@ -40,7 +40,7 @@ def _synthetic_dataset(folder, bins=24, per_bin=6, seed=0):
             {"harness": "synthetic", "n": 1, "seed": b, "wall_s": 1.0, "candidates": cands}))
 
 
-def test_training_learns_a_known_rule_exports_onnx_and_ranks_by_complexity(tmp_path):
+def test_training_learns_a_known_rule_exports_onnx_and_ranks_by_complexity(tmp_path, monkeypatch):
     from harnesspick.perception.depth_image import HeightMap
     from harnesspick.perception.fge import Grasp
     from harnesspick.ranker.onnx_ranker import LearnedRanker, action_complexity
@@ -72,6 +72,13 @@ def test_training_learns_a_known_rule_exports_onnx_and_ranks_by_complexity(tmp_p
     assert ranked[0].grasp is grasps[1] and ranked[0].action == 0
     cx = action_complexity(p)
     assert cx[1] == 0 and cx[0] > 0
+    # the "-A" methods load a shipped model by default (here: this one, as if shipped)
+    import harnesspick.ranker.onnx_ranker as onnx_ranker
+    from harnesspick.policy.methods import make_method
+
+    monkeypatch.setattr(onnx_ranker, "shipped_model_path", lambda: tmp_path / "model" / "aspnet_small.onnx")
+    assert make_method("Ours-A").ranker.name == "aspnet-small-v1"
+    assert make_method("Circle-A").use_ranker_action
     # 20 candidates in one call
     t0 = time.perf_counter()
     ranker.predict(hm, grasps * 10)
@@ -99,3 +106,4 @@ def test_a_model_without_its_card_or_of_another_input_is_refused(tmp_path):
     (tmp_path / "m.json").write_text(json.dumps({"input": {"view_size": 224, "height_scale": 0.2}}))
     with pytest.raises(RankerModelError, match="not a loadable ONNX"):
         LearnedRanker(tmp_path / "m.onnx")
+
