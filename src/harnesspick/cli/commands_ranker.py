@@ -23,16 +23,9 @@ def parse_seeds(text: str) -> list[int]:
     """'0-9,20,30-31' -> [0..9, 20, 30, 31]."""
     out: list[int] = []
     try:
-        for part in text.split(","):
-            part = part.strip()
-            if not part:
-                continue
-            if "-" in part[1:]:
-                a, b = part.split("-", 1) if not part.startswith("-") else ("-" + part[1:].split("-", 1)[0],
-                                                                             part[1:].split("-", 1)[1])
-                out += list(range(int(a), int(b) + 1))
-            else:
-                out.append(int(part))
+        for part in filter(None, (p.strip() for p in text.split(","))):
+            first, dash, last = part.partition("-")
+            out += list(range(int(first), int(last) + 1)) if dash else [int(first)]
     except ValueError as e:
         raise typer.BadParameter(f"seeds {text!r}: write them as 0-9,20,30-31") from e
     if not out:

@@ -40,6 +40,7 @@ a rerun skips the bins already written. Bins run in parallel worker processes.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import time
@@ -301,34 +302,27 @@ def build_dataset(out: str | Path, units: Sequence[BinUnit], settings: LabelSett
     errors: dict[str, str] = {}
     if not todo:
         return errors
+    args = (str(out), settings, policy_json or {}, cell_json or {})
+
+    def finish(u: BinUnit, result: Callable[[], dict]) -> None:
+        rec = None
+        try:
+            rec = result()
+        except Exception as e:  # noqa: BLE001 - one bin's error is reported, the others go on
+            errors[u.key] = f"{type(e).__name__}: {e}"
+        if on_done:
+            on_done(u, rec, errors.get(u.key))
+
     if workers <= 1:
         for u in todo:
-            try:
-                rec = _run_unit(u, str(out), settings, policy_json or {}, cell_json or {})
-            except Exception as e:  # noqa: BLE001 - one bin's error is reported, the others go on
-                errors[u.key] = f"{type(e).__name__}: {e}"
-                if on_done:
-                    on_done(u, None, errors[u.key])
-                continue
-            if on_done:
-                on_done(u, rec, None)
+            finish(u, functools.partial(_run_unit, u, *args))
         return errors
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-        futures = {pool.submit(_run_unit, u, str(out), settings, policy_json or {}, cell_json or {}): u for u in todo}
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(_run_unit, u, *args): u for u in todo}
         while futures:
             done, _ = wait(futures, return_when=FIRST_COMPLETED)
             for f in done:
-                u = futures.pop(f)
-                try:
-                    rec = f.result()
-                except Exception as e:  # noqa: BLE001
-                    errors[u.key] = f"{type(e).__name__}: {e}"
-                    if on_done:
-                        on_done(u, None, errors[u.key])
-                    continue
-                if on_done:
-                    on_done(u, rec, None)
+                finish(futures.pop(f), f.result)
     return errors
 
 
