@@ -114,15 +114,20 @@ def run_case(seed: int, link: int, cache: str, search: bool, harness: str = "med
     tried = []
     # an end grasp that holds: the asked link, else a neighbour, else the other wrist yaw; where the harness's end
     # lies against a wall or under its own coil, the same grasps on the harness laid out in the middle of the bin
-    for laid in (False, True):
+    # then the oval run the other way round, the asked end on the robot's side of the gap: a rest shape that bulges
+    # the oval toward the far wall leaves the hand's body no room there (measured: seed 5's link 1 at x 0.40 and
+    # seed 2's link 12 at 0.41, the hand body against the +x wall at 0.45 with 250-500 N)
+    far_end = link > (len(trunk) - 1) / 2
+    for laid, mirror in ((False, False), (True, far_end), (True, not far_end)):
         for k in setup_links(link, len(trunk)):
             for flip in (False, True):
                 cell.reset()
                 if laid:
-                    lay_out(cell, mirror=link > (len(trunk) - 1) / 2)
+                    lay_out(cell, mirror=mirror)
                 ft = cell.wrist_ft  # gravity-compensated, as the policy reads it (the lift tilts the hand)
                 pose = grasp_pose_on_link(cell, trunk[k])
-                tag = f"{'laid out, ' if laid else ''}link {k}{' flipped' if flip else ''}"
+                where = f"laid out{' the other way' if mirror != far_end else ''}, " if laid else ""
+                tag = f"{where}link {k}{' flipped' if flip else ''}"
                 try:
                     g = grasp(cell.robot.right, cell.robot.right_gripper, ft, _flipped(pose) if flip else pose,
                               safe_height(cell), f_max=f_max)
