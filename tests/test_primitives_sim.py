@@ -342,6 +342,31 @@ def test_a_diverged_attempt_is_recorded_and_an_emptying_run_stops_naming_it(cach
     assert [r["outcome"] for r in read_records(out)] == ["diverged"]
 
 
+def test_a_divergence_while_homing_is_a_diverged_record_not_a_crash(cache, tmp_path, monkeypatch):
+    """Homing at the end of an attempt is best effort for device faults, but a diverged simulation has no state left
+    to go on from: it must end the attempt as a "diverged" record. (Seen in a 40-medium attempt: the homing swallowed
+    the divergence, MuJoCo reset the state, and the settling hold after the attempt raised out of the run.)"""
+    import harnesspick.policy.closed_loop as closed_loop
+    from harnesspick.sim.engine import SimulationDiverged
+
+    def diverge(*args, **kwargs):
+        raise SimulationDiverged("body 'h0_t3' moves at 88.2 m/s (> 30.0 m/s) at t=9.000 s")
+
+    monkeypatch.setattr(closed_loop, "go_home", diverge)
+    recs = run_attempts("Lift-G", 1, tmp_path / "a.jsonl", n_objects=1, seed=0, cache_dir=cache)
+    assert recs[0]["outcome"] == "diverged" and recs[0]["truth"]["failure_mode"] == "diverged"
+    assert "88.2 m/s" in recs[0]["truth"]["explanation"]
+    # and where the state is found lost only after the attempt returned (the hold before the bin is counted)
+    from harnesspick.policy.closed_loop import AttemptResult
+    from harnesspick.policy.methods import PickingMethod
+    from harnesspick.sim.cell import SimCell
+
+    monkeypatch.setattr(PickingMethod, "attempt", lambda self, devices, camera, obs: AttemptResult(outcome="dropped"))
+    monkeypatch.setattr(SimCell, "hold", diverge)
+    recs = run_attempts("Lift-G", 1, tmp_path / "b.jsonl", n_objects=1, seed=0, cache_dir=cache)
+    assert recs[0]["outcome"] == "diverged" and "after the attempt's dropped" in recs[0]["message"]
+
+
 def test_a_rerun_with_other_settings_is_refused_naming_them_and_nothing_is_lost(cache, tmp_path, monkeypatch):
     """A run's settings (method, task, harness, N, seed, policy and cell config) are kept beside its records. A rerun
     into the same file resumes only the same experiment: one with other settings is refused before any attempt runs,

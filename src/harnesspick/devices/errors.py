@@ -13,6 +13,8 @@ simulation, an integrator's own) raises these for the same faults, so the policy
       * :class:`TareError`: the tare could not be taken
   * :class:`InputError`: a file or value given to harnesspick is invalid (also a ``ValueError``); the format errors
     of each reader (depth images, recordings, replays, run settings) derive from it
+  * :class:`StateLostError`: the cell's state is gone (a simulation diverged and MuJoCo reset it); nothing may go on
+    from it, not even a best-effort step, so code that tolerates device faults lets this one through
 """
 
 from __future__ import annotations
@@ -27,6 +29,10 @@ class HarnesspickError(Exception):
 
 class DeviceError(HarnesspickError):
     """A device (arm, gripper, sensor, camera) cannot deliver what was asked."""
+
+
+class StateLostError(HarnesspickError):
+    """The cell's state is lost (the simulation's ``SimulationDiverged``): the attempt ends here, as a record."""
 
 
 class InputError(HarnesspickError, ValueError):

@@ -81,10 +81,15 @@ def attempt_record(
         res = AttemptResult(outcome="diverged" if diverged else "error", message=f"{type(e).__name__}: {e}")
         res.thresholds_before = res.thresholds_after = method.tuner.snapshot()
     truth: dict | None = None  # stays None without ground truth
+    if not diverged and tracker is not None:
+        try:
+            cell.hold(0.5)  # let what was released come to rest before it is counted
+        except SimulationDiverged as e:  # diverged now (or in a best-effort step the attempt could not report)
+            diverged = True
+            res.outcome, res.message = "diverged", f"{type(e).__name__}: {e} (after the attempt's {res.outcome})"
     if diverged:  # MuJoCo reset the state: nothing after this point describes the bin
         truth = _truth(0, "diverged", f"the simulation diverged: {res.message}", before, None, tracker)
     elif tracker is not None:
-        cell.hold(0.5)
         after = list(cell.truth.locations())
         n_goal, mode, why = classify(before or [], after, tracker.events, res.outcome)
         truth = _truth(n_goal, mode, why, before, after, tracker)

@@ -30,7 +30,7 @@ from typing import Any, Literal, get_args
 
 import numpy as np
 
-from harnesspick.devices.errors import DeviceError
+from harnesspick.devices.errors import DeviceError, StateLostError
 from harnesspick.devices.interfaces import Arm, Chest, DepthCamera, ForceTorqueSensor, Gripper, Pose, WrenchSample
 from harnesspick.perception.depth_image import HeightMap
 from harnesspick.perception.descent_check import check_descent
@@ -314,6 +314,8 @@ class _Attempt:
                 d.main_gripper.open()
             self.res.primitives.append(go_home(d.main, home))
             self.chest_back()
+        except StateLostError:  # a diverged simulation: nothing is left to home; the attempt's record says so
+            raise
         except Exception as e:  # noqa: BLE001 - homing is best effort at the end of an attempt
             self.decide(f"homing failed: {e}")
         self.res.robot_time = self.now() - self.t0

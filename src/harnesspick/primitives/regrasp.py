@@ -72,12 +72,11 @@ class RegraspConfig(ConfigModel):
 
     enabled: bool = True
     handover: Vec3 = Field(
-        (0.36, -0.25, 0.25),
-        description="main TCP at the hand-over (WAIST, m; approach +x, horizontal). Chosen where both arms reach the"
-        " hanging cable (bench/bench_handover_reach.py): the support arm reaches 97 % of the cable positions measured"
-        " below the fingertips (x -8..+10 cm, y +-8 cm, 0-6 cm below its height), against 68 % at the earlier"
-        " (0.40, -0.25, 0.20), where cables hanging more than 4 cm ahead of the fingertips were out of the left arm's"
-        " reach; 5 cm higher the main arm can no longer back off (docs/closed-loop.md)",
+        (0.40, -0.25, 0.20),
+        description="main TCP at the hand-over (WAIST, m; approach +x, horizontal). bench/bench_handover_reach.py says"
+        " where both arms reach the hanging cable from here: the support arm reaches 68 % of the cable positions"
+        " measured below the fingertips, (0.36, -0.25, 0.25) 97 %; the latter moved the grasp toward the middle more"
+        " often on the lone-harness benchmark but not yet adopted (docs/closed-loop.md)",
     )
     torque_settle: float = Field(0.6, ge=0, description="wait before averaging the wrist torque (s)")
     torque_window: float = Field(0.5, gt=0, description="averaging window of the wrist torque (s)")

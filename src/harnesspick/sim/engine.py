@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 import mujoco
 import numpy as np
 
-from harnesspick.devices.errors import HarnesspickError
+from harnesspick.devices.errors import StateLostError
 from harnesspick.sim.sleep_culling import SleepCulling
 
 log = logging.getLogger(__name__)
@@ -44,7 +44,7 @@ def body_speeds(model: mujoco.MjModel, data: mujoco.MjData, bodies: np.ndarray |
     return np.linalg.norm(v + np.cross(w, r), axis=1)
 
 
-class SimulationDiverged(HarnesspickError, RuntimeError):
+class SimulationDiverged(StateLostError, RuntimeError):
     """The solver produced NaN/Inf or an implausible state; the simulation must not silently continue."""
 
 

@@ -52,8 +52,7 @@ class HandoverCameraConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
     position: tuple[float, float, float] = Field((1.00, -0.25, 0.08), description="optical centre, WAIST (m)")
     look_at: tuple[float, float, float] = Field((0.41, -0.25, 0.08), description="point on the optical axis, WAIST"
-                                                " (m): 3.5 cm ahead of the default hand-over's fingertips and 5 cm"
-                                                " below the support's grasp height (the view spans +-0.28 m there)")
+                                                " (m): below the default hand-over's fingertips")
     fovy: float = Field(50.0, gt=5.0, lt=120.0, description="vertical field of view (deg)")
     resolution: tuple[int, int] = Field((256, 256), description="width, height (px): 2.1 mm per pixel at 0.59 m")
     noise_std: float = Field(0.001, ge=0.0, description="depth noise std (m), a ToF camera's at 0.6 m")
