@@ -106,4 +106,3 @@ def test_a_model_without_its_card_or_of_another_input_is_refused(tmp_path):
     (tmp_path / "m.json").write_text(json.dumps({"input": {"view_size": 224, "height_scale": 0.2}}))
     with pytest.raises(RankerModelError, match="not a loadable ONNX"):
         LearnedRanker(tmp_path / "m.onnx")
-
