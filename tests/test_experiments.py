@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from harnesspick.experiments.experiment_file import ExperimentFileError, load_experiment, scaled
+from harnesspick.experiments.experiment_file import ExperimentFileError, load_experiment, scaled, selected
 from harnesspick.experiments.experiment_run import ExperimentMismatch, prepare_run
 from harnesspick.experiments.paper_report import pick_fig5, write_report
 from harnesspick.experiments.parallel import ray_available, run_experiment
@@ -65,6 +65,33 @@ def test_scale_shrinks_standard_attempts_and_emptying_bins_or_objects():
     half = scaled(load_experiment("paper"), 0.5)
     long_e = next(r for r in half.rows if r.harness == "long" and r.task == "emptying")
     assert (long_e.bins, long_e.n_objects) == (1, 8) and long_e.scaled_note == "1 of 2 bins"
+
+
+def test_rows_are_selected_by_id_pattern_and_a_run_folder_keeps_its_selection(tmp_path):
+    paper = load_experiment("paper")
+    sel = selected(paper, ["medium15-emptying-*", "long8-standard-Ours-A"])
+    assert [r.id for r in sel.rows] == ["medium15-emptying-Lift-G", "medium15-emptying-Circle-A",
+                                        "long8-standard-Ours-A"]
+    assert sel.rows_in_file == 12 and selected(paper, None) is paper and selected(paper, []) is paper
+    with pytest.raises(ExperimentFileError, match=r"no row matching 'medium16-\*'.*its rows: medium15-emptying-Lift-G"):
+        selected(paper, ["medium15-*", "medium16-*"])
+    lift = selected(paper, ["medium15-emptying-Lift-G"])
+    units = prepare_run(lift, tmp_path / "run")
+    assert [u["row"] for u in units] == ["medium15-emptying-Lift-G"]
+    manifest = json.loads((tmp_path / "run" / "experiment.json").read_text())
+    assert manifest["selection"] == ["medium15-emptying-Lift-G"] and manifest["rows_in_file"] == 12
+    out = unit_path(tmp_path / "run", units[0])
+    out.parent.mkdir(parents=True)
+    out.write_text('{"attempt": 0}\n')  # a finished attempt
+    with pytest.raises(ExperimentMismatch, match="row 'medium15-emptying-Lift-G' only in the run"):
+        prepare_run(selected(paper, ["medium15-emptying-Circle-A"]), tmp_path / "run")
+    assert prepare_run(lift, tmp_path / "run") == units  # the same selection resumes
+    from harnesspick.cli import _register, app
+
+    _register()
+    res = CliRunner().invoke(app, ["experiment", "run", "paper", "--rows", "medium16-*", "--out", str(tmp_path / "x")])
+    flat = re.sub(r"[\s│╭╮╰╯─]+", "", res.output)
+    assert res.exit_code == 2 and "norowmatching'medium16-*'" in flat and not (tmp_path / "x").exists()
 
 
 @pytest.mark.parametrize("text, named", [

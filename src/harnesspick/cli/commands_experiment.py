@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import typer
@@ -17,9 +18,13 @@ experiment_app = typer.Typer(help="Experiments as data: run the paper's Table I 
 app.add_typer(experiment_app, name="experiment")
 
 
-def default_run_dir(name: str, scale: float) -> Path:
-    """``runs/experiment/<name>-scale<f>``: rerunning the same command resumes its run."""
-    return Path("runs/experiment") / f"{name}-scale{scale:g}"
+def default_run_dir(name: str, scale: float, rows: list[str] | None = None) -> Path:
+    """``runs/experiment/<name>-scale<f>`` (``<name>-rows-<6 hex>-scale<f>`` for a ``--rows`` selection, the hex
+    from the selected row ids): rerunning the same command resumes its run."""
+    if not rows:
+        return Path("runs/experiment") / f"{name}-scale{scale:g}"
+    tag = hashlib.sha1("\n".join(rows).encode()).hexdigest()[:6]
+    return Path("runs/experiment") / f"{name}-rows-{tag}-scale{scale:g}"
 
 
 @experiment_app.command("run")
@@ -34,9 +39,12 @@ def run_command(
     out: Path | None = typer.Option(
         None, help="run folder (default runs/experiment/<name>-scale<f>); rerunning into it resumes the run, another"
         " experiment or scale is refused"),
+    rows: list[str] | None = typer.Option(
+        None, "--rows", help="run only the rows whose id matches (repeatable; shell patterns, e.g."
+        " 'medium15-emptying-*'); the run folder holds that selection"),
 ) -> None:
     """Run (or resume) every row of an experiment, with one progress view: done/total, success so far, ETA."""
-    from harnesspick.experiments.experiment_file import ExperimentFileError, load_experiment, scaled
+    from harnesspick.experiments.experiment_file import ExperimentFileError, load_experiment, scaled, selected
     from harnesspick.experiments.experiment_run import ExperimentMismatch, RunProgress
     from harnesspick.experiments.parallel import run_experiment
 
@@ -45,9 +53,13 @@ def run_command(
     if backend not in ("auto", "ray", "processes"):
         raise typer.BadParameter(f"backend must be auto, ray or processes, got {backend!r}", param_hint="'--backend'")
     try:
-        exp = scaled(load_experiment(experiment), scale)
+        exp = load_experiment(experiment)
     except ExperimentFileError as e:
         raise typer.BadParameter(str(e), param_hint="'EXPERIMENT'") from None
+    try:
+        exp = scaled(selected(exp, rows), scale)
+    except ExperimentFileError as e:
+        raise typer.BadParameter(str(e), param_hint="'--rows'") from None
     if exp.ranker is not None:
         from harnesspick.policy.methods import ranker_by_name
         from harnesspick.ranker.onnx_ranker import RankerModelError
@@ -62,7 +74,7 @@ def run_command(
         if not ray_available():
             raise typer.BadParameter("Ray is not installed: pip install 'harnesspick[ray]'",
                                      param_hint="'--address'" if address else "'--backend'")
-    run_dir = out or default_run_dir(exp.name, scale)
+    run_dir = out or default_run_dir(exp.name, scale, [str(r.id) for r in exp.rows] if rows else None)
     with Progress(TextColumn("{task.description:<34}"), BarColumn(bar_width=24), MofNCompleteColumn(),
                   TextColumn("{task.fields[ok]}"), TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
                   console=console) as bar:

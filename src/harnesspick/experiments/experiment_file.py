@@ -7,11 +7,12 @@ main bin is empty or ``max_attempts`` attempts; a ``fresh`` row runs ``attempts`
 unit each). ``paper:`` holds the paper's figures for the report (successes / attempts, attempts per primitive).
 
 :func:`load_experiment` takes ``paper`` (the shipped file) or a path and raises :class:`ExperimentFileError` naming
-the file and the bad field; :func:`scaled` applies ``--scale``.
+the file and the bad field; :func:`selected` keeps the rows named by ``--rows``; :func:`scaled` applies ``--scale``.
 """
 
 from __future__ import annotations
 
+import fnmatch
 import math
 from pathlib import Path
 from typing import Literal
@@ -106,6 +107,8 @@ class Experiment(ConfigModel):
         default_factory=dict, description="Table III as the paper prints it: {harness: {mode: 'k/N'}}")
     source: str = Field(default="", description="where it was read from (set by load_experiment)")
     scale: float = Field(default=1.0, gt=0)
+    selection: list[str] = Field(default_factory=list, description="set by --rows: the patterns the rows were kept by")
+    rows_in_file: int | None = Field(default=None, description="set by --rows: the file's row count")
 
     @model_validator(mode="after")
     def _unique_ids(self) -> Experiment:
@@ -149,6 +152,21 @@ def load_experiment(name_or_path: str | Path) -> Experiment:
     except ValidationError as e:
         raise ExperimentFileError(f"invalid experiment file {path}: {describe_validation_error(e)}") from None
     return exp
+
+
+def selected(exp: Experiment, patterns: list[str] | None) -> Experiment:
+    """The experiment with only the rows whose id matches one of ``patterns`` (shell patterns:
+    ``medium15-emptying-*``), in the file's order; all rows where ``patterns`` is empty or None. Raises
+    :class:`ExperimentFileError` for a pattern that matches no row, naming the row ids there are."""
+    if not patterns:
+        return exp
+    ids = [str(r.id) for r in exp.rows]
+    unmatched = [p for p in patterns if not fnmatch.filter(ids, p)]
+    if unmatched:
+        raise ExperimentFileError(f"experiment {exp.name!r} has no row matching {', '.join(map(repr, unmatched))}; "
+                                  f"its rows: {', '.join(ids)}")
+    rows = [r for r in exp.rows if any(fnmatch.fnmatchcase(str(r.id), p) for p in patterns)]
+    return exp.model_copy(update={"rows": rows, "selection": list(patterns), "rows_in_file": len(ids)})
 
 
 def scaled(exp: Experiment, f: float) -> Experiment:

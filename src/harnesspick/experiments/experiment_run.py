@@ -74,7 +74,8 @@ def prepare_run(exp: Experiment, run_dir: str | Path) -> list[dict]:
     units = plan_units(exp, policy, cell)
     manifest = {"experiment": exp.name, "source": exp.source, "scale": exp.scale, "description": exp.description,
                 "rows": [r.model_dump(mode="json") for r in exp.rows], "policy": policy, "cell": cell,
-                "paper_failure_modes": exp.paper_failure_modes,
+                "paper_failure_modes": exp.paper_failure_modes, "selection": exp.selection,
+                "rows_in_file": exp.rows_in_file or len(exp.rows),
                 "units": [{k: v for k, v in u.items() if k not in ("policy", "cell")} for u in units]}
     old = read_manifest(run_dir)
     if old is not None and any_records(run_dir):

@@ -299,6 +299,9 @@ def write_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
     md = [f"# Experiment {manifest['experiment']!r}: the cell beside the paper", "",
           f"Run folder `{run_dir}`, scale {manifest['scale']:g}; {done} attempts recorded (at most {planned} "
           f"planned; emptying bins end when empty). {ranker_note}", ""]
+    if manifest.get("selection"):
+        md += [f"Rows: the {len(manifest['rows'])} of the experiment's {manifest.get('rows_in_file', '?')} whose id "
+               f"matches {', '.join(repr(p) for p in manifest['selection'])} (`--rows`).", ""]
     if manifest.get("description"):
         md += [manifest["description"], ""]
     md += ["## Table I: success rate", "",
