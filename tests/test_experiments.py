@@ -127,6 +127,21 @@ def test_another_experiment_or_scale_into_a_run_folder_is_refused_by_name(tmp_pa
     assert prepare_run(exp, tmp_path / "run") == units  # the same experiment resumes
 
 
+def test_the_primitive_columns_count_what_an_attempt_used_and_a_failed_grasp_uses_none():
+    from harnesspick.experiments.paper_report import used
+
+    def rec(*names: str) -> dict:
+        return {"primitives": [{"name": n, "params": {}} for n in names], "n_swing": 0, "n_circle": 0,
+                "n_regrasp": 0}
+
+    assert used(rec("grasp", "lift", "transport", "put")) == {"lift": True, "circle": False, "swing": False,
+                                                               "regrasp": False}
+    circled = used(rec("grasp", "lift", "circle", "transport"))
+    assert circled["circle"] and not circled["lift"]
+    assert used(rec("grasp", "lift", "spin", "transport"))["swing"]
+    assert not any(used(rec("grasp")).values())  # every candidate failed: no lift
+
+
 def test_fig5_rules_pick_the_four_situations():
     def rec(i: int, **kw) -> dict:
         lift = {"name": "lift", "params": {"stopped": kw.get("lift_stop", False), "peak_fz": kw.get("fz", 2.0)}}

@@ -38,12 +38,14 @@ def run_records(run_dir: str | Path) -> tuple[dict, dict[str, list[list[dict]]]]
 
 def used(rec: dict) -> dict[str, bool]:
     """Which of the paper's primitive columns an attempt used: circle, swing (a swing or a spin), regrasp; lift
-    when it used none of them (its grasp was lifted and carried as it was)."""
+    when it lifted and used none of them (its grasp was lifted and carried as it was). An attempt whose grasp
+    failed used none."""
     names = {p["name"] for p in rec.get("primitives") or []}
     swing = bool(rec.get("n_swing")) or "swing" in names or "spin" in names
     circle = bool(rec.get("n_circle")) or "circle" in names
     regrasp = bool(rec.get("n_regrasp")) or "regrasp" in names
-    return {"lift": not (swing or circle or regrasp), "circle": circle, "swing": swing, "regrasp": regrasp}
+    lift = "lift" in names and not (swing or circle or regrasp)
+    return {"lift": lift, "circle": circle, "swing": swing, "regrasp": regrasp}
 
 
 def _rate(k: int, n: int) -> str:
