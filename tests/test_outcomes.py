@@ -41,3 +41,14 @@ def test_a_harness_already_outside_before_the_attempt_does_not_spoil_a_pick():
 def test_two_delivered_together_is_a_recovery_failure():
     events = [_ev("grasp", [0], BEFORE), _ev("put", [], ["goal_bin", "goal_bin", "main_bin"])]
     assert classify(BEFORE, ["goal_bin", "goal_bin", "main_bin"], events)[:2] == (2, "D")
+
+
+def test_nothing_delivered_and_a_harness_dropped_outside_is_a_swing_failure_only_after_a_swing():
+    out = ["main_bin", "outside", "main_bin"]
+    swung = [_ev("grasp", [1], BEFORE), _ev("lift", [1], BEFORE), _ev("swing", [], out), _ev("chest_back", [], out)]
+    assert classify(BEFORE, out, swung)[:2] == (0, "B")
+    # a safety abort opened the gripper in the transport: the harness fell outside, seen after the chest turned back
+    dropped = [_ev("grasp", [1], BEFORE), _ev("lift", [1], BEFORE), _ev("transport", [], BEFORE),
+               _ev("chest_back", [], out)]
+    n, mode, why = classify(BEFORE, out, dropped, "safety_abort")
+    assert (n, mode) == (0, "other") and "[1] fell outside the bins" in why and "chest_back" in why

@@ -2,12 +2,14 @@
 the failure mode.
 
 * ``A`` grasp failure: nothing delivered and the gripper held no harness after the grasp (or lost it in the lift);
-* ``B`` swing failure: nothing delivered and the held harness was lost in a swing/spin/circle, or a harness was
-  thrown out of the bins before the release (one that lands outside after a put is ``other``);
+* ``B`` swing failure: nothing delivered and the held harness was lost in a swing/spin/circle, or a swing, spin or
+  circle threw a harness out of the bins;
 * ``C`` regrasp failure: nothing delivered and the main gripper held no harness after a regrasp;
 * ``D`` recovery failure: more than one harness reached the goal bin, or one did and others were dragged out of the
   main bin with it (out of the bins, first seen outside after a lift or transport);
-* ``other``: nothing delivered for another reason (lost in transport, budget, safety abort, gave up).
+* ``other``: nothing delivered for another reason (lost in transport, budget, safety abort, gave up), a harness
+  that fell outside the bins included when no swing, spin or circle put it there (dropped in a transport or after a
+  safety abort opened the gripper, or landing outside after a put).
 
 A success is a *single pick*: exactly one harness newly in the goal bin and no other harness newly outside the bins.
 A delivery that dragged neighbours out and dropped them on the way (on the floor, a rim, between the bins) is a
@@ -78,7 +80,10 @@ def classify(
         where = _first_seen_outside(events, thrown)
         if where in ("put", "put_back"):
             return 0, "other", f"harnesses {thrown} released by {where} but landed outside the bins"
-        return 0, "B", f"harnesses {thrown} thrown out of the bins (first seen after {where or 'the attempt'})"
+        if where in ("swing", "spin", "circle"):
+            return 0, "B", f"harnesses {thrown} thrown out of the bins (first seen after {where})"
+        return 0, "other", (f"nothing delivered; harnesses {thrown} fell outside the bins (first seen after "
+                            f"{where or 'the attempt'})")
     if not grasped:
         return 0, "A", "no harness between the jaws after the grasp"
     return 0, "other", "nothing delivered (lost in transport, budget, safety or gave up)"
