@@ -129,7 +129,7 @@ def survivors(cfg: PolicyConfig, types: list[str], seeds: list[int]) -> None:
             a = _Attempt(Devices.of_cell(cell), cfg, None)
             ok = []
             for g in fge.grasps:
-                why, _ = a.precheck(g.pose, hm)
+                why = a.precheck(g.pose, hm).why
                 ok.append(not why)
                 fates[kind_of(why) if why else "passes"] += 1
             passing.append(sum(ok))

@@ -292,3 +292,67 @@ def test_a_candidate_in_reach_only_with_the_wrist_turned_is_taken_so():
     assert res.outcome == "delivered", res.message
     assert res.primitives[0].params["turned"] is True
     assert any("wrist turned 180 deg: taking that" in d for d in res.decisions)
+
+
+def test_approach_heights_step_down_to_above_the_pile_top_and_the_rim():
+    poses = PolicyConfig().poses
+    rim = poses.main_bin_center[2] + poses.main_bin_size[2]
+    assert poses.approach_heights(None) == [poses.safe_height]
+    low_pile = poses.approach_heights(0.10)  # a pile below the rim: down to the rim + clearance
+    assert low_pile[0] == poses.safe_height and low_pile[-1] == pytest.approx(rim + poses.low_approach_clearance)
+    assert all(a > b for a, b in zip(low_pile, low_pile[1:], strict=False))
+    assert max(a - b for a, b in zip(low_pile, low_pile[1:], strict=False)) <= poses.approach_step + 1e-9
+    high_pile = poses.approach_heights(0.20)  # 2 cm above the rim: the approach keeps above it
+    assert high_pile[-1] == pytest.approx(poses.main_bin_center[2] + 0.20 + poses.low_approach_clearance)
+    assert poses.approach_heights(0.40) == [poses.safe_height]  # nothing lower keeps above such a pile
+
+
+def test_a_candidate_out_of_reach_from_the_safe_height_is_approached_from_lower_above_the_pile():
+    w, dev, loop = make({"lift": [ramp(0.0, 0.8)], "transport": [const(0.8)]})
+    z_reach = 0.03  # the fake arm folds into itself above this over the candidate, as the right arm near its shoulder
+
+    def query_ik(target: Pose, q_start=None) -> IKSolution:
+        p = np.asarray(target.position, float)
+        if np.hypot(p[0] - GRASP_X, p[1] - GRASP_Y) < 1e-6 and p[2] > z_reach:
+            return IKSolution(False, 0.02, 0.0, None, "IK misses by 20.0 mm, 0.00 deg")
+        return IKSolution(True, 0.0, 0.0, dev.main.q.copy())
+
+    dev.main.query_ik = query_ik
+    hm = _map(np.zeros((300, 300)))
+    _block(hm, GRASP_X + 0.08, GRASP_X + 0.10, GRASP_Y - 0.01, GRASP_Y + 0.01, 0.120)  # the pile's top, 12 cm
+    g = Grasp(GRASP_X, GRASP_Y)
+    g.pose = _grasp_pose()
+    res = loop.run(dev, [g], height_map=hm)
+    assert res.outcome == "delivered", res.message
+    grasp_log = res.primitives[0]
+    assert grasp_log.name == "grasp" and grasp_log.params["safe_height"] <= z_reach
+    assert grasp_log.params["safe_height"] >= PolicyConfig().poses.approach_heights(0.12)[-1] - 1e-9
+    assert any("out of reach from the safe height" in d for d in res.decisions)
+    # without the height map nothing says how low the hand may come: skipped, the reason recorded
+    w, dev, loop = make({"lift": [ramp(0.0, 0.8)], "transport": [const(0.8)]})
+    dev.main.query_ik = query_ik
+    res = loop.run(dev, [g])
+    assert res.outcome != "delivered" and res.candidates[0]["status"] == "skipped"
+    assert res.candidates[0]["reason"].startswith("unreachable: approach pose")
+
+
+def test_where_no_candidate_passes_those_skipped_for_their_swept_volume_are_tried_least_blocked_first():
+    hm = _map(np.zeros((300, 300)))
+    more = Grasp(GRASP_X, GRASP_Y + 0.12)
+    more.pose = Pose(np.array([GRASP_X, GRASP_Y + 0.12, FLOOR_Z + TIPS]), CLOSING_ALONG_X)
+    _block(hm, GRASP_X + 0.040, GRASP_X + 0.050, GRASP_Y + 0.11, GRASP_Y + 0.13, 0.070)  # body 28 mm in the pile
+    less = Grasp(GRASP_X, GRASP_Y)
+    less.pose = _grasp_pose()
+    _block(hm, GRASP_X + 0.040, GRASP_X + 0.050, GRASP_Y - 0.01, GRASP_Y + 0.01, 0.050)  # body 8 mm in the pile
+    w, dev, loop = make({"lift": [ramp(0.0, 0.8)], "transport": [const(0.8)]})
+    _with_ik(dev, [])
+    res = loop.run(dev, [more, less], height_map=hm)
+    assert res.outcome == "delivered", res.message
+    assert res.grasp_index == 1  # the less blocked one, though ranked second
+    assert [(c["index"], c["status"]) for c in res.candidates] == [(0, "skipped"), (1, "skipped"), (1, "grasped")]
+    assert any("trying candidate 1, whose hand would meet the pile 8 mm above" in d for d in res.decisions)
+    cfg = PolicyConfig.model_validate({"loop": {"push_fallback": False}})
+    w, dev, loop = make({"lift": [ramp(0.0, 0.8)], "transport": [const(0.8)]}, cfg)
+    _with_ik(dev, [])
+    res = loop.run(dev, [more, less], height_map=hm)
+    assert res.outcome == "grasp_failed" and "2 looked at, 2 skipped by the pre-check, 0 tried" in res.message

@@ -64,6 +64,12 @@ class HeightMap:
     def shape(self) -> tuple[int, int]:
         return (int(self.height.shape[0]), int(self.height.shape[1]))
 
+    @property
+    def top(self) -> float:
+        """The highest point seen (m above the bin floor); NaN where the map has no return at all."""
+        finite = self.height[np.isfinite(self.height)]
+        return float(finite.max()) if finite.size else float("nan")
+
 
 def validate_height_array(height: np.ndarray, name: str = "height map") -> np.ndarray:
     """Check a height (or depth) array and return it as float32 (H, W). NaN is kept (= hole).

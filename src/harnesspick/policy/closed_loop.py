@@ -59,6 +59,26 @@ from harnesspick.signals.force import FlatTestResult, InvalidForceError, fz_stay
 Observer = Callable[[str, PrimitiveLog], None]
 
 
+@dataclass(frozen=True)
+class Precheck:
+    """The pre-check's answer for one candidate: ``why`` it cannot be executed ('' = it can), whether it needs the
+    wrist ``turned`` 180 deg, the TCP z to approach it from (``approach_z``, WAIST, m), and, where only the hand's
+    swept volume refused it, how far above the grasp depth the hand would meet the pile (``blocked_above``, m)."""
+
+    why: str
+    turned: bool
+    approach_z: float
+    blocked_above: float | None = None
+
+
+def pile_top(height_map: HeightMap | None) -> float | None:
+    """The pile's highest point in a calibrated height map (m above the main bin floor), else None (unknown)."""
+    if height_map is None or height_map.calibration is None:
+        return None
+    top = height_map.top
+    return top if np.isfinite(top) else None
+
+
 def lift_to_pose(arm: Arm, ft: ForceTorqueSensor, cfg: PolicyConfig, f_stop: float | None) -> PrimitiveLog:
     """Algorithm 1's lift, as the closed loop does it after a grasp: straight up to the safe height, then to the
     lift pose with the tool tilted by ``poses.lift_tilt``, at ``loop.lift_speed``, stopped when Fz > ``f_stop``
@@ -212,40 +232,46 @@ class _Attempt:
     def holding(self) -> bool:
         return self.dev.main_gripper.is_closed() and self.dev.main_gripper.width() >= self.cfg.loop.empty_width
 
-    def precheck(self, pose: Pose, height_map: HeightMap | None) -> tuple[str, bool]:
-        """Why a candidate cannot be executed ('' = it can) and whether it needs the wrist turned, asked before any
-        motion: the arm's IK for the pose above the grasp and for the grasp pose (from the approach's solution, as
-        the descent starts there), for the wrist roll nearer the current one, else for the other (the jaws are
-        symmetric); then the hand's swept volume on the descent against ``height_map`` (where it has its
-        calibration; :func:`~harnesspick.perception.descent_check.check_descent`)."""
+    def precheck(self, pose: Pose, height_map: HeightMap | None) -> Precheck:
+        """Whether a candidate can be executed, asked before any motion: the arm's IK for the pose above the grasp
+        and for the grasp pose (from the approach's solution, as the descent starts there), for the wrist roll
+        nearer the current one, else for the other (the jaws are symmetric), at the safe height first, then lower
+        where the height map allows (:meth:`CellPoses.approach_heights`); then the hand's swept volume on the
+        descent against ``height_map`` (where it has its calibration;
+        :func:`~harnesspick.perception.descent_check.check_descent`)."""
         d, c = self.dev, self.cfg
+        heights = c.poses.approach_heights(pile_top(height_map))
         why = ""
-        for turned in (False, True):
-            above, target = approach_and_grasp_poses(pose, c.poses.safe_height, d.main.tool_pose(), turned)
-            ik = d.main.query_ik(above)
-            if not ik.reachable:
-                why = why or f"unreachable: approach pose {np.round(above.position, 3).tolist()} m: {ik.reason}"
-                continue
-            ik_g = d.main.query_ik(target, ik.joints)
-            if not ik_g.reachable:
-                why = why or f"unreachable: grasp pose {np.round(target.position, 3).tolist()} m: {ik_g.reason}"
-                continue
-            break
-        else:
-            return why + " (and with the wrist turned 180 deg)", False
-        if height_map is not None and height_map.calibration is not None and c.loop.check_descent:
-            chk = check_descent(height_map, pose, c.descent)
-            if not chk.clear:
-                return chk.reason, turned
-        return "", turned
+        for z in heights:
+            for turned in (False, True):
+                above, target = approach_and_grasp_poses(pose, z, d.main.tool_pose(), turned)
+                ik = d.main.query_ik(above)
+                if not ik.reachable:
+                    why = why or f"unreachable: approach pose {np.round(above.position, 3).tolist()} m: {ik.reason}"
+                    continue
+                ik_g = d.main.query_ik(target, ik.joints)
+                if not ik_g.reachable:
+                    why = why or f"unreachable: grasp pose {np.round(target.position, 3).tolist()} m: {ik_g.reason}"
+                    continue
+                if height_map is not None and height_map.calibration is not None and c.loop.check_descent:
+                    chk = check_descent(height_map, pose, c.descent)
+                    if not chk.clear:
+                        return Precheck(chk.reason, turned, z, chk.blocked_above)
+                return Precheck("", turned, z)
+        lower = f", nor from {len(heights) - 1} lower approach heights down to z {heights[-1]:.3f} m" \
+            if len(heights) > 1 else ""
+        return Precheck(why + f" (and with the wrist turned 180 deg{lower})", False, heights[0])
 
     def grasp_first(self, candidates: Sequence[Any], height_map: HeightMap | None = None) -> bool:
         """Grasp the first candidate that passes :meth:`precheck` and closes on something (jaw width at least
         ``loop.empty_width``); False if none. At most ``loop.max_grasp_candidates`` are tried with motion; skipped
-        ones cost none. Every candidate's fate and reason goes to ``res.candidates`` and the decisions."""
-        d, c = self.dev, self.cfg
-        safe = c.poses.safe_height
+        ones cost none. Where none of those held, the candidates skipped only for their swept volume are tried
+        (``loop.push_fallback``), least blocked first, within the same number of tries: the check is conservative
+        (loose cables under the hand body give way) and the descent's force guard stops a hand the pile does not let
+        through. Every candidate's fate and reason goes to ``res.candidates`` and the decisions."""
+        c = self.cfg
         n_tried = 0
+        pushed: list[tuple[float, int, Any, Pose, Precheck]] = []
         for i, g in enumerate(list(candidates)):
             if n_tried >= c.loop.max_grasp_candidates:
                 self.decide(f"{c.loop.max_grasp_candidates} grasp candidates tried: candidates {i}.. left untried")
@@ -254,33 +280,58 @@ class _Attempt:
             if pose is None:
                 self._candidate(i, "skipped", "no base-frame pose (no camera calibration)")
                 continue
-            why, turned = self.precheck(pose, height_map) if c.loop.precheck else ("", False)
-            if why:
-                self._candidate(i, "skipped", why)
+            pc = self.precheck(pose, height_map) if c.loop.precheck else Precheck("", False, c.poses.safe_height)
+            if pc.why:
+                self._candidate(i, "skipped", pc.why)
+                if pc.blocked_above is not None:
+                    pushed.append((pc.blocked_above, i, g, pose, pc))
                 continue
-            if turned:
-                self.decide(f"grasp candidate {i}: in reach only with the wrist turned 180 deg: taking that")
             n_tried += 1
-            log = self.record(grasp(d.main, d.main_gripper, d.ft, pose, safe_height=safe, f_max=c.thresholds.f_max,
-                                    turned=turned))
-            width = float(log.params.get("closed_width", d.main_gripper.width()))
-            if log.ok and width >= c.loop.empty_width:
-                self.res.grasp_index = i
-                self.res.grasp = g.as_dict() if hasattr(g, "as_dict") else {"position": list(map(float, pose.position))}
-                self._candidate(i, "grasped", f"closed at width {width * 1000:.1f} mm")
+            if self._try_grasp(i, g, pose, pc):
                 return True
-            if log.ok:
-                self._candidate(i, "failed", f"closed on nothing: jaw width {width * 1000:.1f} mm < empty_width "
-                                             f"{c.loop.empty_width * 1000:.1f} mm")
-            elif all(m.duration == 0.0 for m in log.motions):
-                self._candidate(i, "failed", f"{log.message} (refused by the arm before moving)")
-                continue  # nothing moved: the hand is still where it was, open
-            else:
-                self._candidate(i, "failed", log.message)
-            d.main_gripper.open()
-            # Away from whatever stopped the descent: no F_max guard (the contact force is what it backs out of).
-            self.record(monitored_move(d.main, d.ft, (*pose.position[:2], safe), None, float("inf"), 0.5,
-                                       name="retreat"))
+        if not c.loop.push_fallback:
+            return False
+        for blocked, i, g, pose, pc in sorted(pushed, key=lambda x: (x[0], x[1])):
+            if n_tried >= c.loop.max_grasp_candidates:
+                break
+            self.decide(f"no candidate that passed the pre-check held: trying candidate {i}, whose hand would meet "
+                        f"the pile {blocked * 1000:.0f} mm above the grasp depth (the force guard stops the descent "
+                        f"where the pile does not give)")
+            n_tried += 1
+            if self._try_grasp(i, g, pose, pc):
+                return True
+        return False
+
+    def _try_grasp(self, i: int, g: Any, pose: Pose, pc: Precheck) -> bool:
+        """Grasp candidate ``i`` from the approach height and wrist roll the pre-check chose; True when it closed on
+        something. A failure is recorded, and the hand opens and backs out (unless the arm refused before moving)."""
+        d, c = self.dev, self.cfg
+        safe = pc.approach_z
+        if pc.turned:
+            self.decide(f"grasp candidate {i}: in reach only with the wrist turned 180 deg: taking that")
+        if safe < c.poses.safe_height - 1e-9:
+            self.decide(f"grasp candidate {i}: out of reach from the safe height z {c.poses.safe_height:.3f} m, "
+                        f"in reach from z {safe:.3f} m, above the pile's top and the rim: approaching from there")
+        log = self.record(grasp(d.main, d.main_gripper, d.ft, pose, safe_height=safe, f_max=c.thresholds.f_max,
+                                turned=pc.turned))
+        width = float(log.params.get("closed_width", d.main_gripper.width()))
+        if log.ok and width >= c.loop.empty_width:
+            self.res.grasp_index = i
+            self.res.grasp = g.as_dict() if hasattr(g, "as_dict") else {"position": list(map(float, pose.position))}
+            self._candidate(i, "grasped", f"closed at width {width * 1000:.1f} mm")
+            return True
+        if log.ok:
+            self._candidate(i, "failed", f"closed on nothing: jaw width {width * 1000:.1f} mm < empty_width "
+                                         f"{c.loop.empty_width * 1000:.1f} mm")
+        elif all(m.duration == 0.0 for m in log.motions):
+            self._candidate(i, "failed", f"{log.message} (refused by the arm before moving)")
+            return False  # nothing moved: the hand is still where it was, open
+        else:
+            self._candidate(i, "failed", log.message)
+        d.main_gripper.open()
+        # Away from whatever stopped the descent: no F_max guard (the contact force is what it backs out of).
+        self.record(monitored_move(d.main, d.ft, (*pose.position[:2], safe), None, float("inf"), 0.5,
+                                   name="retreat"))
         return False
 
     def _candidate(self, i: int, status: str, reason: str) -> None:
@@ -292,11 +343,14 @@ class _Attempt:
         """The end of an attempt whose every candidate failed: "nothing_grasped" when every tried candidate closed on
         nothing, else "grasp_failed"; the message counts the fates."""
         cands = self.res.candidates
-        n_skip = sum(x["status"] == "skipped" for x in cands)
         tried = [x for x in cands if x["status"] == "failed"]
+        tried_ids = {x["index"] for x in tried}
+        n_skip = sum(x["status"] == "skipped" and x["index"] not in tried_ids for x in cands)
+        n_pushed = sum(x["status"] == "skipped" and x["index"] in tried_ids for x in cands)
         empty = [x for x in tried if x["reason"].startswith("closed on nothing")]
-        msg = (f"no grasp candidate held: {len(cands)} looked at, {n_skip} skipped by the pre-check, {len(tried)} "
-               f"tried ({len(empty)} closed on nothing)")
+        pushed = f", {n_pushed} of them skipped first for their swept volume" if n_pushed else ""
+        msg = (f"no grasp candidate held: {len({x['index'] for x in cands})} looked at, {n_skip} skipped by the "
+               f"pre-check, {len(tried)} tried{pushed} ({len(empty)} closed on nothing)")
         return _End("nothing_grasped" if tried and len(empty) == len(tried) else "grasp_failed", msg)
 
     def chest_back(self) -> None:
@@ -327,7 +381,7 @@ def precheck_grasp(dev: Devices, cfg: PolicyConfig, candidate: Any, height_map: 
     pose = candidate.pose if hasattr(candidate, "pose") else candidate
     if pose is None:
         return "no base-frame pose"
-    return _Attempt(dev, cfg, None).precheck(pose, height_map)[0]
+    return _Attempt(dev, cfg, None).precheck(pose, height_map).why
 
 
 def grasp_step(dev: Devices, cfg: PolicyConfig, candidates: Sequence[Any], height_map: HeightMap | None = None,

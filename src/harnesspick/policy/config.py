@@ -79,6 +79,12 @@ class CellPoses(ConfigModel):
     goal_bin_center: Vec3 = (-0.27, -0.53, -0.30)
     goal_bin_size: Vec3 = (0.50, 0.36, 0.12)
     safe_clearance: float = Field(0.10, description="approach height above the main bin rim")
+    low_approach_clearance: float = Field(
+        0.03, ge=0,
+        description="where the approach from safe_height is out of the arm's reach, the approach is tried lower, in"
+        " steps of approach_step, down to this far above the pile's highest point in the height map and the rim (m)",
+    )
+    approach_step: float = Field(0.02, gt=0, description="step of the lowered approach heights (m)")
     pile_ceiling: float = Field(
         0.06, gt=0,
         description="height-map cap above the main bin rim (m): higher pixels (the robot's arm) count as floor",
@@ -118,6 +124,27 @@ class CellPoses(ConfigModel):
         """TCP z ``safe_clearance`` above the main bin rim: grasps approach from here, lifts pass through it."""
         return self.main_bin_center[2] + self.main_bin_size[2] + self.safe_clearance
 
+    def approach_heights(self, pile_top: float | None) -> list[float]:
+        """TCP z (WAIST, m) a grasp may approach from, highest first: ``safe_height``, then, where the pile's
+        highest point ``pile_top`` (m above the main bin floor; None: unknown) is known, lower in steps of
+        ``approach_step`` down to ``low_approach_clearance`` above both that point and the rim. Every height keeps
+        the fingertips above the whole pile and the rim, so the straight move to it from higher up meets neither.
+        Near the robot's right shoulder the tool-down hand folds into its own arm at the safe height but not
+        lower (``docs/closed-loop.md``, "Approach heights")."""
+        top = self.safe_height
+        if pile_top is None or not math.isfinite(pile_top):
+            return [top]
+        floor = self.main_bin_center[2]
+        low = max(floor + self.main_bin_size[2], floor + pile_top) + self.low_approach_clearance
+        heights = [top]
+        z = top - self.approach_step
+        while z > low + 1e-9:
+            heights.append(z)
+            z -= self.approach_step
+        if low < top - 1e-9:
+            heights.append(low)
+        return heights
+
 
 class LoopConfig(ConfigModel):
     """Algorithm 1's structure, budgets and the readings of its ambiguous points (see docs/closed-loop.md)."""
@@ -150,6 +177,10 @@ class LoopConfig(ConfigModel):
         "check_descent, the hand's swept volume against the height map; failing candidates are skipped unmoved",
     )
     check_descent: bool = Field(True, description="the pre-check includes the swept volume (PolicyConfig.descent)")
+    push_fallback: bool = Field(
+        True, description="where no candidate that passed the pre-check held, try those skipped only for their swept"
+        " volume, least blocked first, within max_grasp_candidates tries (the descent's force guard stops them)",
+    )
 
 
 class PolicyConfig(ConfigModel):
