@@ -142,6 +142,17 @@ def test_the_primitive_columns_count_what_an_attempt_used_and_a_failed_grasp_use
     assert not any(used(rec("grasp")).values())  # every candidate failed: no lift
 
 
+def test_the_report_says_when_a_rows_attempts_repeat_bins():
+    from harnesspick.experiments.paper_report import repeated_bins
+
+    manifest = {"rows": [{"id": "std", "task": "standard"}, {"id": "empty", "task": "emptying"}]}
+    cycled = [[{"bin_seed": s} for s in (0, 1, 2)], [{"bin_seed": s} for s in (0, 1)]]
+    one_bin = [[{"bin_seed": 7} for _ in range(4)]]  # an emptying bin keeps its seed: not a repeat
+    lines = repeated_bins(manifest, {"std": cycled, "empty": one_bin})
+    assert len(lines) == 1 and "std: 5 attempts started on 3 distinct bins (bin seeds 0-2)" in lines[0]
+    assert repeated_bins(manifest, {"std": [[{"bin_seed": s} for s in range(5)]], "empty": one_bin}) == []
+
+
 def test_fig5_rules_pick_the_four_situations():
     def rec(i: int, **kw) -> dict:
         lift = {"name": "lift", "params": {"stopped": kw.get("lift_stop", False), "peak_fz": kw.get("fz", 2.0)}}

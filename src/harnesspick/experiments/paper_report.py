@@ -77,6 +77,23 @@ def table1(manifest: dict, rows: dict[str, list[list[dict]]]) -> list[str]:
     return out
 
 
+def repeated_bins(manifest: dict, rows: dict[str, list[list[dict]]]) -> list[str]:
+    """A line per standard or fresh row whose attempts started on fewer distinct bins than attempts (the refills
+    cycle through the shipped pool): its attempts are not independent, and a method without online tuning repeats
+    its outcome on a repeated bin, so the interval over the attempts is too narrow."""
+    out = []
+    for r in manifest["rows"]:
+        if r["task"] not in ("standard", "fresh"):
+            continue
+        seeds = [x.get("bin_seed") for unit in rows.get(r["id"], []) for x in unit]
+        distinct = {s for s in seeds if s is not None}
+        if distinct and len(distinct) < len(seeds):
+            out.append(f"- {r['id']}: {len(seeds)} attempts started on {len(distinct)} distinct bins (bin seeds "
+                       f"{min(distinct)}-{max(distinct)}): the refills cycle through the shipped pool, so attempts on "
+                       f"the same bin are not independent and the interval above is too narrow.")
+    return out
+
+
 def table3(manifest: dict, rows: dict[str, list[list[dict]]]) -> list[str]:
     """Table III's lines: failure modes of the closed-loop rows (Ours-G, Ours-A) per harness type, k/N of their
     attempts, beside the paper's; then the same for every method."""
@@ -306,10 +323,12 @@ def write_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
                f"matches {', '.join(repr(p) for p in manifest['selection'])} (`--rows`).", ""]
     if manifest.get("description"):
         md += [manifest["description"], ""]
+    repeated = repeated_bins(manifest, rows)
     md += ["## Table I: success rate", "",
            "Cell / paper per column. Attempts per primitive: the attempts that used it (lift: attempts that used "
            "no circle, swing or regrasp). The paper does not define its columns; in its open-loop rows they count the "
            "successful attempts. 95 % interval: Wilson score.", "", *table1(manifest, rows), "",
+           *(repeated + [""] if repeated else []),
            "## Table II: normalised action complexity", "",
            "Not reported here: the records do not hold the ranker's predictions. A trained model's card holds Table II"
            " on its data (`harnesspick ranker train`, `docs/ranker.md`); the stand-in ranker predicts nothing.", "",
