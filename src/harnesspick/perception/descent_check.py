@@ -86,7 +86,7 @@ def _pixel_points(hm: HeightMap, centre: np.ndarray, radius: float) -> tuple[np.
     cal = hm.calibration
     assert cal is not None
     rows, cols = hm.shape
-    top = float(np.nanmax(hm.height)) if np.isfinite(hm.height).any() else 0.0
+    top = hm.top if np.isfinite(hm.top) else 0.0
     r_px = int(math.ceil(radius / hm.m_per_px)) + 2
     uvs = [cal.base_to_pixel(np.array([centre[0], centre[1], hm.floor_z + z])) for z in (0.0, max(top, 0.0))]
     ua = max(0, int(math.floor(min(p[0] for p in uvs))) - r_px)

@@ -271,7 +271,7 @@ class _Attempt:
         through. Every candidate's fate and reason goes to ``res.candidates`` and the decisions."""
         c = self.cfg
         n_tried = 0
-        pushed: list[tuple[float, int, Any, Pose, Precheck]] = []
+        pushed: list[tuple[int, Any, Pose, Precheck]] = []  # skipped for their swept volume alone
         for i, g in enumerate(list(candidates)):
             if n_tried >= c.loop.max_grasp_candidates:
                 self.decide(f"{c.loop.max_grasp_candidates} grasp candidates tried: candidates {i}.. left untried")
@@ -284,18 +284,19 @@ class _Attempt:
             if pc.why:
                 self._candidate(i, "skipped", pc.why)
                 if pc.blocked_above is not None:
-                    pushed.append((pc.blocked_above, i, g, pose, pc))
+                    pushed.append((i, g, pose, pc))
                 continue
             n_tried += 1
             if self._try_grasp(i, g, pose, pc):
                 return True
         if not c.loop.push_fallback:
             return False
-        for blocked, i, g, pose, pc in sorted(pushed, key=lambda x: (x[0], x[1])):
+        for i, g, pose, pc in sorted(pushed, key=lambda x: (x[3].blocked_above, x[0])):
             if n_tried >= c.loop.max_grasp_candidates:
                 break
+            depth_mm = (pc.blocked_above or 0.0) * 1000
             self.decide(f"no candidate that passed the pre-check held: trying candidate {i}, whose hand would meet "
-                        f"the pile {blocked * 1000:.0f} mm above the grasp depth (the force guard stops the descent "
+                        f"the pile {depth_mm:.0f} mm above the grasp depth (the force guard stops the descent "
                         f"where the pile does not give)")
             n_tried += 1
             if self._try_grasp(i, g, pose, pc):
