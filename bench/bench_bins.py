@@ -83,11 +83,14 @@ def wilson(k: int, n: int) -> list[float]:
     return [round(x, 3) for x in wilson_interval(k, n)]
 
 
-def run_unit(row: Row, seed: int, attempts: int, out_dir: str, cell_file: str | None) -> dict:
+def run_unit(row: Row, seed: int, attempts: int, out_dir: str, cell_file: str | None,
+             policy_file: str | None = None) -> dict:
     """One emptying run or Standard chain in this process (resumes from its records)."""
+    from harnesspick.policy.config import PolicyConfig
     from harnesspick.sim.cell import CellConfig
 
     cell_cfg = CellConfig.from_file(cell_file) if cell_file else None
+    policy = PolicyConfig.from_yaml(policy_file) if policy_file else None
     out = Path(out_dir) / f"{row.key}-seed{seed}" / "attempts.jsonl"
     out.parent.mkdir(parents=True, exist_ok=True)
     tic, cpu = time.perf_counter(), time.process_time()
@@ -101,7 +104,7 @@ def run_unit(row: Row, seed: int, attempts: int, out_dir: str, cell_file: str | 
               f" [{time.perf_counter() - tic:.0f} s]", flush=True)
 
     recs = run_attempts(row.method, attempts, out, harness=row.harness, n_objects=row.n, seed=seed, task=row.task,
-                        on_record=progress, cell_cfg=cell_cfg)
+                        on_record=progress, cell_cfg=cell_cfg, cfg=policy)
     return {"row": row.key, "seed": seed, "records": recs, "wall_s": time.perf_counter() - tic,
             "cpu_s": time.process_time() - cpu}
 
@@ -212,6 +215,7 @@ def _stats(xs: list[float]) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cell", default=None, help="CellConfig YAML of the recipe (fill: {interlock: ...})")
+    ap.add_argument("--policy", default=None, help="PolicyConfig YAML for every method (default: the paper's)")
     ap.add_argument("--rows", nargs="+", default=["all"], help="fit, check, all, or row keys")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 100],
                     help="Standard chains, one per seed (a chain of seed s refills with bins s + 1, s + 2, ... where no"
@@ -238,7 +242,7 @@ def main() -> None:
     tic = time.perf_counter()
     done: list[dict] = []
     with ProcessPoolExecutor(a.jobs) as pool:
-        futures = [pool.submit(run_unit, r, s, k, a.out, a.cell) for r, s, k in units]
+        futures = [pool.submit(run_unit, r, s, k, a.out, a.cell, a.policy) for r, s, k in units]
         for f in as_completed(futures):
             u = f.result()
             done.append(u)
@@ -294,7 +298,7 @@ def main() -> None:
         print(f"FGE candidates (max 50): sim {extra.get('fge_candidates_sim_medium25')}; real"
               f" {extra['fge_candidates_real']}")
     cpu = sum(u["cpu_s"] for u in done)
-    print(json.dumps({**figures, "recipe": a.cell or "default", "bins": med, "seeds": a.seeds,
+    print(json.dumps({**figures, "recipe": a.cell or "default", "policy": a.policy or "default", "bins": med, "seeds": a.seeds,
                       "emptying_seeds": a.emptying_seeds, "attempts_per_chain": a.attempts,
                       "rows": table, **extra, "ranker": "the method's default (FGEOrderStandInRanker until the"
                       " learned ranker lands)", "wall_s": round(wall, 1), "cpu_s": round(cpu, 1), "jobs": a.jobs,
