@@ -298,7 +298,8 @@ def main() -> None:
         print(f"FGE candidates (max 50): sim {extra.get('fge_candidates_sim_medium25')}; real"
               f" {extra['fge_candidates_real']}")
     cpu = sum(u["cpu_s"] for u in done)
-    print(json.dumps({**figures, "recipe": a.cell or "default", "policy": a.policy or "default", "bins": med, "seeds": a.seeds,
+    print(json.dumps({**figures, "recipe": a.cell or "default", "policy": a.policy or "default", "bins": med,
+                      "seeds": a.seeds,
                       "emptying_seeds": a.emptying_seeds, "attempts_per_chain": a.attempts,
                       "rows": table, **extra, "ranker": "the method's default (FGEOrderStandInRanker until the"
                       " learned ranker lands)", "wall_s": round(wall, 1), "cpu_s": round(cpu, 1), "jobs": a.jobs,
