@@ -28,7 +28,9 @@ Prints a line per finished attempt, a table, and ends with one JSON line of the 
                                [--jobs 2] [--out runs/bench_bins]
     python bench/bench_bins.py --quick     # 5 medium / 3 long, 1 seed, 2 attempts per Standard chain: a smoke run
 
-Defaults: Standard chains of 12 attempts on seeds 0 and 100 (24 attempts per Standard row), Emptying runs on seeds
+Defaults: Standard chains of 12 attempts on seeds 0 and 12 (24 attempts per Standard row on up to 24 distinct bins of
+the shipped pools of 36 at 25 medium and 24 at 8 long: chain s meets the pool's bins s, s + 1, ..., s + 11, modulo
+the pool; the run refuses chains that would share a bin), Emptying runs on seeds
 0, 1 and 2 (15 medium: about 30-45 attempts; 8 long: capped at 2 x 8 attempts each).
 """
 
@@ -76,6 +78,35 @@ ROWS = (
     Row("circlea_success_long8_emptying", "Circle-A", "emptying", "long", 8, 0, 20, "check"),
     Row("circlea_success_long8_standard", "Circle-A", "standard", "long", 8, 0, 20, "check"),
 )
+
+
+def chain_bins(row: Row, seed: int, attempts: int, cell_file: str | None) -> set[int]:
+    """The bin seeds a Standard chain of ``seed`` may meet in ``attempts`` attempts: its first bin and the refills
+    after attempts 0 .. attempts - 2 (``bin_filling.refill_seed``: the shipped pool's, modulo its size)."""
+    from harnesspick.sim.bin_filling import refill_seed
+    from harnesspick.sim.cell import CellConfig
+    from harnesspick.sim.harness import get_harness_spec
+
+    cell = CellConfig.from_file(cell_file) if cell_file else CellConfig()
+    spec = get_harness_spec(row.harness)
+    return {seed} | {refill_seed(spec, row.n, seed, i, cell.layout, cell.fill) for i in range(attempts - 1)}
+
+
+def shared_bins(rows: list[Row], seeds: list[int], attempts: int, cell_file: str | None) -> dict[str, list[int]]:
+    """Per Standard row, the bin seeds two of its chains would share (empty: every chain meets bins of its own)."""
+    out = {}
+    for r in rows:
+        if r.task != "standard":
+            continue
+        seen: set[int] = set()
+        shared: set[int] = set()
+        for s in seeds:
+            b = chain_bins(r, s, attempts, cell_file)
+            shared |= seen & b
+            seen |= b
+        if shared:
+            out[r.key] = sorted(shared)
+    return out
 
 
 def wilson(k: int, n: int) -> list[float]:
@@ -217,9 +248,10 @@ def main() -> None:
     ap.add_argument("--cell", default=None, help="CellConfig YAML of the recipe (fill: {interlock: ...})")
     ap.add_argument("--policy", default=None, help="PolicyConfig YAML for every method (default: the paper's)")
     ap.add_argument("--rows", nargs="+", default=["all"], help="fit, check, all, or row keys")
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 100],
-                    help="Standard chains, one per seed (a chain of seed s refills with bins s + 1, s + 2, ... where no"
-                    " pool is shipped: keep the seeds further apart than the attempts, or the chains share bins)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 12],
+                    help="Standard chains, one per seed (a chain of seed s refills with bins s + 1, s + 2, ..., the"
+                    " shipped pool's modulo its size: keep the seeds further apart than the attempts, or the chains"
+                    " share bins, which the run refuses)")
     ap.add_argument("--emptying-seeds", type=int, nargs="+", default=[0, 1, 2], help="Emptying runs, one per seed")
     ap.add_argument("--attempts", type=int, default=12, help="attempts per Standard chain")
     ap.add_argument("--emptying-cap", type=int, default=None, help="attempts per Emptying run at most (default 2 x n)")
@@ -236,6 +268,11 @@ def main() -> None:
     rows = [r for r in rows if "all" in wanted or r.role in wanted or r.key in wanted]
     if not rows:
         ap.error(f"no rows match {a.rows}; rows: fit, check, all, {', '.join(r.key for r in ROWS)}")
+    clash = shared_bins(rows, a.seeds, a.attempts, a.cell)
+    if clash:
+        ap.error(f"Standard chains of seeds {a.seeds} ({a.attempts} attempts each) would share bins "
+                 + "; ".join(f"{k}: {v}" for k, v in clash.items())
+                 + ": choose seeds further apart (a chain of seed s meets bins s .. s + attempts of the pool)")
     units = [(r, s, a.attempts if r.task == "standard" else (a.emptying_cap or 2 * r.n))
              for r in rows for s in (a.seeds if r.task == "standard" else a.emptying_seeds)]
     print(f"{len(units)} units ({len(rows)} rows) in {a.jobs} processes; records in {a.out}", flush=True)

@@ -105,6 +105,33 @@ def test_refills_cycle_through_the_shipped_pool_and_fall_back_to_pouring():
     assert shipped_seeds(spec, 7) == [] and refill_seed(spec, 7, 3, 4) == 8
 
 
+@pytest.mark.parametrize("harness,n,attempts", [("medium", 15, 30), ("medium", 25, 30), ("long", 8, 20)])
+def test_a_standard_row_of_the_paper_meets_only_distinct_shipped_bins(harness, n, attempts):
+    """The paper's Standard rows (30 attempts at 25 medium, 20 at 8 long; 15 medium for the side-by-side runs): the
+    first bin and every refill a run of seed 0 may draw are shipped bins, and no bin comes twice (a 12-bin pool
+    made 30 attempts meet 12 bins, and a deterministic method repeat its outcome on each)."""
+    spec = get_harness_spec(harness)
+    bins = [0] + [refill_seed(spec, n, 0, i) for i in range(attempts - 1)]
+    assert len(set(bins)) == attempts, sorted(bins)
+    assert set(bins) <= set(shipped_seeds(spec, n))
+
+
+def test_bench_bins_refuses_standard_chains_that_would_share_bins():
+    """bench/bench_bins.py's default chains (seeds 0 and 12, 12 attempts) meet bins of their own; chains 0 and 6
+    would both meet bins 6-11 of the pool, which the bench names before it runs."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "bench" / "bench_bins.py"
+    spec = importlib.util.spec_from_file_location("bench_bins", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    rows = [r for r in bench.ROWS if r.task == "standard"]
+    assert bench.shared_bins(rows, [0, 12], 12, None) == {}
+    clash = bench.shared_bins(rows, [0, 6], 12, None)
+    assert clash["liftg_success_medium25"] == list(range(6, 12))
+
+
 def _key(spec, n, seed):
     from harnesspick.sim.bin_filling import FillConfig, bin_scene_key
     from harnesspick.sim.layout import CellLayout

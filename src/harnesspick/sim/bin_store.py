@@ -38,13 +38,15 @@ STORE_DIR = Path(__file__).resolve().parent.parent / "bins"
 """The shipped store: package data, one folder per recipe."""
 
 SHIPPED: dict[tuple[str, int], tuple[int, ...]] = {
-    # (harness preset, count): seeds. The paper's counts (Table I: 15, 25 and 40 medium, 8 long) with twelve
-    # seeds each (six at 40, the slowest to pour), as the documented side-by-side runs use (seeds 0-11), and the
-    # small counts the tests and benchmarks use.
-    ("medium", 15): tuple(range(12)),
-    ("medium", 25): tuple(range(12)),
+    # (harness preset, count): seeds. The paper's counts (Table I: 15, 25 and 40 medium, 8 long), and the small
+    # counts the tests and benchmarks use. A Standard row refills from this pool (``bin_filling.refill_seed``), so a
+    # pool holds at least a row's attempts plus its first bin of distinct bins: 36 at 15 and 25 medium (the paper's
+    # 30 attempts; two 12-attempt chains apart, bench/bench_bins.py), 24 for 8 long (20 attempts); six at 40 (the
+    # slowest to pour), whose 30-attempt rows still cycle them (the report says so).
+    ("medium", 15): tuple(range(36)),
+    ("medium", 25): tuple(range(36)),
     ("medium", 40): tuple(range(6)),
-    ("long", 8): tuple(range(12)),
+    ("long", 8): tuple(range(24)),
     ("medium", 1): tuple(range(4)),
     ("medium", 2): tuple(range(4)),
     ("medium", 3): tuple(range(4)),
@@ -121,6 +123,8 @@ class ShippedBins:
         """Rewrite ``index.json`` from the bin files present (their headers)."""
         rows = []
         for p in sorted(self.dir.glob("bin_*.npz")):
+            if p.name.endswith(".tmp.npz"):  # a bin being written by a pouring process (write_bin_file)
+                continue
             meta = read_header(p)
             rows.append({"file": p.name, "harness": meta["harness"], "harness_digest": meta["harness_digest"],
                          "n": meta["n"], "seed": meta["seed"], "key": meta["key"],
