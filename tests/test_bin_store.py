@@ -116,15 +116,17 @@ def test_a_standard_row_of_the_paper_meets_only_distinct_shipped_bins(harness, n
     assert set(bins) <= set(shipped_seeds(spec, n))
 
 
-def test_bench_bins_refuses_standard_chains_that_would_share_bins():
+def test_bench_bins_refuses_standard_chains_that_would_share_bins(monkeypatch):
     """bench/bench_bins.py's default chains (seeds 0 and 12, 12 attempts) meet bins of their own; chains 0 and 6
     would both meet bins 6-11 of the pool, which the bench names before it runs."""
     import importlib.util
+    import sys
     from pathlib import Path
 
     path = Path(__file__).resolve().parents[1] / "bench" / "bench_bins.py"
     spec = importlib.util.spec_from_file_location("bench_bins", path)
     bench = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "bench_bins", bench)  # its dataclasses look their module up there
     spec.loader.exec_module(bench)
     rows = [r for r in bench.ROWS if r.task == "standard"]
     assert bench.shared_bins(rows, [0, 12], 12, None) == {}
