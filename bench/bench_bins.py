@@ -29,7 +29,7 @@ Prints a line per finished attempt, a table, and ends with one JSON line of the 
     python bench/bench_bins.py --quick     # 5 medium / 3 long, 1 seed, 2 attempts per Standard chain: a smoke run
 
 Defaults: Standard chains of 12 attempts on seeds 0 and 12 (24 attempts per Standard row on up to 24 distinct bins of
-the shipped pools of 36 at 25 medium and 24 at 8 long: chain s meets the pool's bins s, s + 1, ..., s + 11, modulo
+the shipped pools of 35 at 25 medium and 24 at 8 long: chain s meets the pool's s-th to (s + 11)-th bins, modulo
 the pool; the run refuses chains that would share a bin), Emptying runs on seeds
 0, 1 and 2 (15 medium: about 30-45 attempts; 8 long: capped at 2 x 8 attempts each).
 """

@@ -40,11 +40,13 @@ STORE_DIR = Path(__file__).resolve().parent.parent / "bins"
 SHIPPED: dict[tuple[str, int], tuple[int, ...]] = {
     # (harness preset, count): seeds. The paper's counts (Table I: 15, 25 and 40 medium, 8 long), and the small
     # counts the tests and benchmarks use. A Standard row refills from this pool (``bin_filling.refill_seed``), so a
-    # pool holds at least a row's attempts plus its first bin of distinct bins: 36 at 15 and 25 medium (the paper's
-    # 30 attempts; two 12-attempt chains apart, bench/bench_bins.py), 24 for 8 long (20 attempts); six at 40 (the
-    # slowest to pour), whose 30-attempt rows still cycle them (the report says so).
+    # pool holds at least a row's attempts plus its first bin of distinct bins: 36 at 15 and 35 at 25 medium (the
+    # paper's 30 attempts; two 12-attempt chains apart, bench/bench_bins.py), 24 for 8 long (20 attempts); six at 40
+    # (the slowest to pour), whose 30-attempt rows still cycle them (the report says so). Seed 14 of 25 medium is
+    # left out: in the cell one link of harness 7 buzzes against the floor at 1-8 cm/s for as long as it was watched
+    # (2 s), which tests/test_bin_store.py rejects as not at rest (the pour's own rest check had passed it).
     ("medium", 15): tuple(range(36)),
-    ("medium", 25): tuple(range(36)),
+    ("medium", 25): tuple(s for s in range(36) if s != 14),
     ("medium", 40): tuple(range(6)),
     ("long", 8): tuple(range(24)),
     ("medium", 1): tuple(range(4)),
