@@ -35,23 +35,34 @@ def test_shipped_bins_are_settled_valid_bins(harness, n):
     """Every shipped bin of the paper's counts, loaded into the full cell: every harness inside the main bin, at rest
     (the robot holding still for 0.3 s moves nothing faster than the settling threshold), nothing sunk into the floor
     or a wall deeper than a cable radius."""
-    from harnesspick.sim.cell import SimCell
-    from harnesspick.sim.engine import body_speeds
+    from harnesspick.sim.cell import rest_problems
 
-    for seed in SHIPPED[(harness, n)]:
-        cell = SimCell(fill_bin(get_harness_spec(harness), n, seed))
-        m, d = cell.sim.model, cell.sim.data
-        assert cell.truth.locations() == ["main_bin"] * n, (seed, cell.truth.locations())
-        cell.robot.hold(0.3)
-        ids = np.concatenate(cell.truth.body_ids)
-        assert body_speeds(m, d, ids).max() < 0.05, seed
-        assert cell.truth.locations() == ["main_bin"] * n, seed
-        gh = cell.truth.geom_harness
-        deepest = max((-c.dist for c in d.contact[: d.ncon]
-                       if (gh[c.geom1] >= 0) != (gh[c.geom2] >= 0)
-                       and m.geom_contype[c.geom1 if gh[c.geom1] < 0 else c.geom2] == 2), default=0.0)
-        assert deepest < 0.004, (seed, deepest)
-        cell.close()
+    spec = get_harness_spec(harness)
+    bad = {seed: p for seed in SHIPPED[(harness, n)] if (p := rest_problems(fill_bin(spec, n, seed)))}
+    assert not bad, f"{bad}: {REBUILD}, or take the seed out of SHIPPED"
+
+
+def test_the_rest_check_rejects_a_bin_that_moves_or_lies_outside_and_ship_bin_writes_no_such_bin(tmp_path):
+    """``rest_problems`` (what ``harnesspick bins build`` ships by): a shipped bin passes; the same bin with one
+    harness raised 6 cm is not at rest, and with one moved beside the bin it lies outside; ``ship_bin`` with a check
+    that finds a problem writes no file and names the problem."""
+    import dataclasses
+
+    from harnesspick.sim.bin_filling import BinFillError, ship_bin
+    from harnesspick.sim.cell import rest_problems
+
+    spec = get_harness_spec("medium")
+    sb = fill_bin(spec, 3, 0)
+    assert rest_problems(sb) == []
+    root = next(k for k in sb.qpos if k.endswith("_free") or k.endswith("root"))
+    raised = {**sb.qpos, root: sb.qpos[root] + np.r_[0, 0, 0.06, 0, 0, 0, 0]}
+    problems = rest_problems(dataclasses.replace(sb, qpos=raised))
+    assert any(p.startswith("not at rest") for p in problems), problems
+    beside = {**sb.qpos, root: sb.qpos[root] + np.r_[0, 0.8, 0, 0, 0, 0, 0]}
+    assert any("not in the main bin" in p for p in rest_problems(dataclasses.replace(sb, qpos=beside)))
+    with pytest.raises(BinFillError, match="seed 0 not shipped: no good"):
+        ship_bin(spec, 1, 0, root=tmp_path, check=lambda b: ["no good"])
+    assert not list(tmp_path.rglob("*.npz"))
 
 
 def test_pour_pours_anew_and_never_changes_a_shipped_bin(tmp_path):

@@ -48,9 +48,10 @@ def _ranges(seeds: list[int]) -> str:
 
 def _ship(harness: str, n: int, seed: int) -> str:
     from harnesspick.sim.bin_filling import ship_bin
+    from harnesspick.sim.cell import rest_problems
     from harnesspick.sim.harness import get_harness_spec
 
-    return str(ship_bin(get_harness_spec(harness), n, seed))
+    return str(ship_bin(get_harness_spec(harness), n, seed, check=rest_problems))
 
 
 @bins_app.command("build")
@@ -60,7 +61,9 @@ def build_command(
     n: int | None = typer.Option(None, min=1, help="only this count"),
 ) -> None:
     """Maintainers: pour every bin of ``bin_store.SHIPPED`` that the store lacks into it (resumable: present files
-    are kept), then rewrite its index. Commit the files; they are the bins every user gets."""
+    are kept), then rewrite its index. A poured bin that is not at rest in the full cell (``sim.cell.rest_problems``)
+    is not written and is reported: take its seed out of ``SHIPPED``. Commit the files; they are the bins every user
+    gets."""
     from harnesspick.sim.bin_filling import RECIPE
     from harnesspick.sim.bin_store import SHIPPED, ShippedBins
 

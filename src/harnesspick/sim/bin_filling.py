@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -550,14 +551,21 @@ def _load(path: Path, harness: HarnessSpec, source: str) -> SettledBin:
     return SettledBin(harness, meta["n"], meta["seed"], meta["rest_seed"], qpos, stats)
 
 
-def ship_bin(harness: HarnessSpec, n: int, seed: int, root: Path | None = None) -> Path:
+def ship_bin(harness: HarnessSpec, n: int, seed: int, root: Path | None = None,
+             check: Callable[[SettledBin], list[str]] | None = None) -> Path:
     """Pour the bin of (harness, n, seed) with the default layout and filling settings into the shipped store
-    (maintainers: ``harnesspick bins build``); an existing file is kept. Returns its path."""
+    (maintainers: ``harnesspick bins build``); an existing file is kept. Returns its path. ``check(bin)`` (e.g.
+    :func:`harnesspick.sim.cell.rest_problems`) lists what keeps a poured bin from being shipped; a bin with any is
+    not written, and :class:`BinFillError` names the problems (the seed then leaves ``bin_store.SHIPPED``)."""
     layout, cfg = CellLayout(), FillConfig()
     key = bin_scene_key(harness, n, seed, layout, cfg)
     path = Path(root or STORE_DIR) / RECIPE / bin_file_name(harness.name, n, seed, key)
     if not path.exists():
-        _save(path, pour_bin(harness, n, seed, layout, cfg), key)
+        sb = pour_bin(harness, n, seed, layout, cfg)
+        problems = check(sb) if check is not None else []
+        if problems:
+            raise BinFillError(f"{n} {harness.name} seed {seed} not shipped: " + "; ".join(problems))
+        _save(path, sb, key)
     return path
 
 

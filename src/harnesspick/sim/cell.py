@@ -250,6 +250,42 @@ class SimCell:
             self.handover_camera.close()
 
 
+def rest_problems(sb: SettledBin, hold: float = 0.3, max_speed: float = 0.05, max_depth: float = 0.004) -> list[str]:
+    """What keeps a settled bin from being a valid bin of the full cell (empty: it is one): loaded into the default
+    cell, every harness inside the main bin; after the robot holds still for ``hold`` s, no harness body faster than
+    ``max_speed`` (m/s) and still every harness in the main bin; no harness sunk into the floor or a wall deeper than
+    ``max_depth`` (m, about a cable radius). The shipped store takes only bins that pass (``harnesspick bins build``);
+    a pour's own rest check runs in the filling model, and a bin it passes can still buzz in the cell."""
+    from harnesspick.sim.engine import body_speeds
+
+    cell = SimCell(sb)
+    try:
+        m, d = cell.sim.model, cell.sim.data
+        where = cell.truth.locations()
+        problems = [f"harness {i} starts {w}, not in the main bin" for i, w in enumerate(where) if w != "main_bin"]
+        cell.robot.hold(hold)
+        ids = np.concatenate(cell.truth.body_ids)
+        speeds = body_speeds(m, d, ids)
+        k = int(np.argmax(speeds))
+        if speeds[k] >= max_speed:
+            body = int(ids[k])
+            owner = next(i for i, b in enumerate(cell.truth.body_ids) if body in b)
+            problems.append(f"not at rest: body {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, body)} of harness"
+                            f" {owner} moves {speeds[k]:.3f} m/s after {hold} s held still (limit {max_speed})")
+        problems += [f"harness {i} is {loc} after {hold} s held still" for i, loc in enumerate(cell.truth.locations())
+                     if loc != "main_bin" and where[i] == "main_bin"]
+        gh = cell.truth.geom_harness
+        deepest = max((-c.dist for c in d.contact[: d.ncon]
+                       if (gh[c.geom1] >= 0) != (gh[c.geom2] >= 0)
+                       and m.geom_contype[c.geom1 if gh[c.geom1] < 0 else c.geom2] == ENV_CONTYPE), default=0.0)
+        if deepest >= max_depth:
+            problems.append(f"a harness is sunk {deepest * 1000:.1f} mm into the floor or a wall (limit"
+                            f" {max_depth * 1000:.1f} mm)")
+        return problems
+    finally:
+        cell.close()
+
+
 def _mirror(q: tuple[float, ...]) -> tuple[float, ...]:
     """Left-arm joints mirroring right-arm ones (negate J0, J3, J5; nextage-kinematics sec. 1)."""
     return (-q[0], q[1], q[2], -q[3], q[4], -q[5])
