@@ -29,7 +29,7 @@ import numpy as np
 
 from harnesspick.sim.bin_filling import SettledBin, fill_bin, harness_qpos
 from harnesspick.sim.engine import Simulation, body_speeds
-from harnesspick.sim.entanglement_probe import lift_probe, probe_model
+from harnesspick.sim.entanglement_probe import grasp_with_probe_hand, lift_probe, probe_model, weld_force
 from harnesspick.sim.ground_truth import GroundTruth
 from harnesspick.sim.harness import get_harness_spec, harness_body_ids
 from harnesspick.sim.layout import CellLayout
@@ -43,8 +43,6 @@ def pull_through(layout: CellLayout, sb: SettledBin, pulls: int, above: float, s
     sb.apply(m, d)
     sim = Simulation(m, d)
     gt = GroundTruth(m, d, sb.n, layout)
-    eq = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, "probe_grasp")
-    mocap = m.body("probe_hand").mocapid[0]
     links = [harness_body_ids(m, i)[1:] for i in range(sb.n)]
     every = np.concatenate(links)
     log = []
@@ -55,13 +53,7 @@ def pull_through(layout: CellLayout, sb: SettledBin, pulls: int, above: float, s
         i = int(order[0])
         body = int(rng.choice(links[i]))
         top = float(d.xpos[every, 2].max())
-        m.eq_obj2id[eq] = body
-        d.mocap_pos[mocap] = d.xpos[body]
-        d.mocap_quat[mocap] = d.xquat[body]
-        m.eq_data[eq, :] = 0.0
-        m.eq_data[eq, 6] = 1.0
-        m.eq_data[eq, 10] = 1.0
-        d.eq_active[eq] = 1
+        eq, mocap = grasp_with_probe_hand(m, d, body)
         start = d.mocap_pos[mocap].copy()
         rise = max(0.0, top + above - start[2])
         steps = int(round(rise / speed / m.opt.timestep))
@@ -69,9 +61,7 @@ def pull_through(layout: CellLayout, sb: SettledBin, pulls: int, above: float, s
         for k in range(steps):
             d.mocap_pos[mocap] = start + [0, 0, speed * m.opt.timestep * (k + 1)]
             sim.step(1)
-            rows = np.flatnonzero((d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & (d.efc_id == eq))
-            if rows.size >= 3:
-                peak = max(peak, float(abs(d.efc_force[rows[2]])))
+            peak = max(peak, weld_force(m, d, eq))
         d.eq_active[eq] = 0
         t_settle = 0.0
         while t_settle < settle:

@@ -125,8 +125,6 @@ class ShippedBins:
         """Rewrite ``index.json`` from the bin files present (their headers)."""
         rows = []
         for p in sorted(self.dir.glob("bin_*.npz")):
-            if p.name.endswith(".tmp.npz"):  # a bin being written by a pouring process (write_bin_file)
-                continue
             meta = read_header(p)
             rows.append({"file": p.name, "harness": meta["harness"], "harness_digest": meta["harness_digest"],
                          "n": meta["n"], "seed": meta["seed"], "key": meta["key"],
@@ -146,7 +144,9 @@ def write_bin_file(path: Path, meta: dict, qpos: dict[str, np.ndarray]) -> None:
     """Write a bin file atomically (a killed write never leaves a half file under the final name): the header, the
     joint names with their sizes, and every joint position in one float64 array (exact: the same bin bit for bit)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")  # one per writer: parallel test workers share caches
+    # One per writer (parallel test workers share caches); hidden, so no ``bin_*.npz`` glob (the index, the cache)
+    # takes a bin still being written for a bin.
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
     names = list(qpos)
     header = dict(meta, joints=[[k, int(np.size(qpos[k]))] for k in names])
     flat = np.concatenate([np.asarray(qpos[k], np.float64).ravel() for k in names]) if names else np.zeros(0)

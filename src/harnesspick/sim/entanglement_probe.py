@@ -78,6 +78,26 @@ def lift_probe(
         if data.xpos[ids[k], 2] > best[0]:
             best = (float(data.xpos[ids[k], 2]), i, int(ids[k]))
     _, tgt, body = best
+    eq, mocap = grasp_with_probe_hand(model, data, body)
+    coms0 = gt.coms()
+    weight = float(gt.masses[tgt] * 9.81)
+    start = data.mocap_pos[mocap].copy()
+    steps = int(round(lift_height / lift_speed / model.opt.timestep))
+    peak = 0.0
+    for k in range(steps):
+        data.mocap_pos[mocap] = start + [0, 0, lift_speed * model.opt.timestep * (k + 1)]
+        sim.step(1)
+        f = weld_force(model, data, eq)
+        peak = max(peak, f)
+    sim.step(int(round(hold / model.opt.timestep)))
+    final = weld_force(model, data, eq)
+    dragged = [i for i in gt.raised_since(coms0, rise_threshold) if i != tgt]
+    return ProbeResult(tgt, dragged, peak, final, weight, time.perf_counter() - t0, float(data.time))
+
+
+def grasp_with_probe_hand(model: mujoco.MjModel, data: mujoco.MjData, body: int) -> tuple[int, int]:
+    """Weld the kinematic probe hand of :func:`probe_model` to ``body`` where it is now (an ideal grasp, no slip);
+    returns (equality id, mocap id). Move the hand by ``data.mocap_pos[mocap]``; ``data.eq_active[eq] = 0`` lets go."""
     eq = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, "probe_grasp")
     model.eq_obj2id[eq] = body
     mocap = model.body("probe_hand").mocapid[0]
@@ -88,23 +108,10 @@ def lift_probe(
     model.eq_data[eq, 6] = 1.0  # relative quaternion w
     model.eq_data[eq, 10] = 1.0  # torquescale
     data.eq_active[eq] = 1
-    coms0 = gt.coms()
-    weight = float(gt.masses[tgt] * 9.81)
-    start = data.mocap_pos[mocap].copy()
-    steps = int(round(lift_height / lift_speed / model.opt.timestep))
-    peak = 0.0
-    for k in range(steps):
-        data.mocap_pos[mocap] = start + [0, 0, lift_speed * model.opt.timestep * (k + 1)]
-        sim.step(1)
-        f = _weld_force(model, data, eq)
-        peak = max(peak, f)
-    sim.step(int(round(hold / model.opt.timestep)))
-    final = _weld_force(model, data, eq)
-    dragged = [i for i in gt.raised_since(coms0, rise_threshold) if i != tgt]
-    return ProbeResult(tgt, dragged, peak, final, weight, time.perf_counter() - t0, float(data.time))
+    return eq, int(mocap)
 
 
-def _weld_force(model: mujoco.MjModel, data: mujoco.MjData, eq: int) -> float:
+def weld_force(model: mujoco.MjModel, data: mujoco.MjData, eq: int) -> float:
     """Vertical force the weld carries (N, upward on the harness)."""
     rows = np.flatnonzero((data.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & (data.efc_id == eq))
     if rows.size < 3:
