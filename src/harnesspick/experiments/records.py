@@ -97,6 +97,7 @@ def attempt_record(
         "version": RECORD_VERSION, "attempt": index, "method": method.name,
         "ranker": method.ranker.name if method.ranker else None, **(meta or {}),
         **res.as_dict(),
+        "grasp_memory": method.memory.snapshot(),
         "truth": truth,
     }
     if truth is None:

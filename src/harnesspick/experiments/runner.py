@@ -13,10 +13,14 @@ runs the same loop. Tasks (paper Sec. IV-B):
   :func:`~harnesspick.sim.bin_filling.refill_seed` (the shipped pool's next seed where the package ships bins of
   this harness and count, so the refills are the same on every machine); with ``"return"`` what left the bin is
   poured back onto the kept pile (:meth:`SimCell.reload`). After a failure that left every harness in the bin, the
-  next attempt starts from the bin as the failure left it, tangles and all. A diverged attempt (whose state MuJoCo
+  next attempt starts from the bin as the failure left it, tangles and all; after one that stalled (nothing new to
+  try, see ``emptying``) the bin is refilled as after a success. A diverged attempt (whose state MuJoCo
   reset) goes on with a fresh bin of seed ``seed + i + 1``. A cell without ground truth is refilled after the
   attempts the policy believes delivered (outcome ``delivered`` or, open loop, ``released``).
-* ``emptying``: all attempts on one bin, nothing put back, until the main bin is empty (or ``n`` attempts).
+* ``emptying``: all attempts on one bin, nothing put back, until the main bin is empty, ``n`` attempts, or an
+  attempt that stalled (``"stalled": true``: no grasp found, or every candidate failed before on a spot the depth map
+  shows unchanged, :mod:`~harnesspick.policy.grasp_memory`; the robot made no motion, and every further attempt
+  would repeat it). The stalled attempt is recorded and counts as one failure.
 * ``fresh``: attempt i on a fresh bin of seed ``seed + i`` (independent attempts; not a task of the paper).
 
 For ``standard`` and ``emptying`` the bin's state is checkpointed next to the JSONL file after every attempt
@@ -135,6 +139,8 @@ def run_attempts(
     method = make_method(method_name, cfg, chosen)
     if done:
         method.tuner.restore(done[-1]["thresholds_after"])
+        method.memory.restore(done[-1].get("grasp_memory"))
+        method.attempts_made = done[-1]["attempt"] + 1
     if out.exists() and out.stat().st_size:
         with out.open("rb+") as fb:  # a kill mid-line: start the next record on a fresh line
             fb.seek(-1, 2)
@@ -146,13 +152,14 @@ def run_attempts(
     finished = {r["attempt"] for r in done}
     checkpoint = Checkpoint(out)
     cell, bin_seed = None, seed
-    if task != "fresh" and done:
+    ended = task == "emptying" and bool(done) and _emptying_ended(done[-1])
+    if task != "fresh" and done and not ended:
         cell, bin_seed = checkpoint.resume(make_cell, harness, n_objects, done[-1])
     for i in range(n):
+        if ended:
+            break
         if i in finished:
             continue
-        if task == "emptying" and done and _emptied(done[-1]):
-            break
         if task == "fresh":
             if cell is not None:
                 cell.close()
@@ -221,8 +228,8 @@ def run_attempts(
         done.append(rec)
         if on_record:
             on_record(rec, res)
-        if task == "emptying" and _emptied(rec):
-            break  # further attempts would only grasp at an empty bin
+        if task == "emptying" and _emptying_ended(rec):
+            break
     if cell is not None:
         cell.close()
     return sorted(done, key=lambda r: r["attempt"])
@@ -236,9 +243,12 @@ def discard_run(out: str | Path) -> None:
 
 
 def _needs_refill(rec: dict) -> bool:
-    """The standard task refills after a success or an attempt that left a harness outside the main bin; without
-    ground truth, after an attempt the policy believes delivered."""
+    """The standard task refills after a success, an attempt that left a harness outside the main bin or one that
+    stalled (nothing new to try: an experimenter reshuffles the bin); without ground truth, after an attempt the
+    policy believes delivered or one that stalled."""
     t = rec["truth"]
+    if rec.get("stalled"):
+        return True
     if t is None:
         return rec["outcome"] in ("delivered", "released")
     return t["success"] or any(loc != "main_bin" for loc in t["locations_after"])
@@ -248,6 +258,12 @@ def _emptied(rec: dict) -> bool:
     """True if the attempt left no harness in the main bin (never known without ground truth)."""
     after = rec["truth"]["locations_after"] if rec["truth"] is not None else None
     return after is not None and "main_bin" not in after
+
+
+def _emptying_ended(rec: dict) -> bool:
+    """An Emptying run ends on an empty bin, or on an attempt that stalled: the robot had nothing new to try, and any
+    further attempt would repeat it."""
+    return _emptied(rec) or bool(rec.get("stalled"))
 
 
 def _reload_seed(seed: int, attempt: int) -> int:

@@ -152,6 +152,9 @@ class AttemptResult:
     steps: int = 0
     robot_time: float = 0.0
     fz_t: list[float] = field(default_factory=list)
+    stalled: bool = False
+    """Nothing new to try on this view (no grasp found, or every candidate failed before on an unchanged spot): the
+    robot made no motion, and a bin left as it is would give the same again."""
 
     @property
     def delivered(self) -> bool:
@@ -178,7 +181,7 @@ class AttemptResult:
             "primitives": prims, "decisions": self.decisions, "thresholds_before": self.thresholds_before,
             "thresholds_after": self.thresholds_after, "tuning": self.tuning, "n_transport": self.n_transport,
             "n_swing": self.n_swing, "n_regrasp": self.n_regrasp, "n_circle": self.n_circle, "steps": self.steps,
-            "robot_time": self.robot_time, "fz_t": self.fz_t,
+            "robot_time": self.robot_time, "fz_t": self.fz_t, "stalled": self.stalled,
             "force": [[s.t, *map(float, s.force), *map(float, s.torque)] for s in self.force_stream()],
         }
 

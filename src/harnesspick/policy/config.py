@@ -181,6 +181,19 @@ class LoopConfig(ConfigModel):
         True, description="where no candidate that passed the pre-check held, try those skipped only for their swept"
         " volume, least blocked first, within max_grasp_candidates tries (the descent's force guard stops them)",
     )
+    remember_failed_grasps: bool = Field(
+        True, description="skip a candidate within failed_grasp_radius of a grasp that failed in an earlier attempt"
+        " while the height map there is unchanged (policy/grasp_memory.py); an attempt left nothing new to try makes"
+        " no motion and is marked stalled",
+    )
+    failed_grasp_radius: float = Field(
+        0.02, gt=0, description="m: a candidate this near a failed spot is the same grasp (about the jaw's half"
+        " opening); also the half side of the height patch compared",
+    )
+    failed_grasp_change: float = Field(
+        0.005, gt=0, description="m: a failed spot is forgotten once the 90th percentile of the height change around it"
+        " exceeds this (ten grey levels of the original's depth image; the pile moved there)",
+    )
 
 
 class PolicyConfig(ConfigModel):

@@ -40,6 +40,7 @@ from harnesspick.perception.fge import FGEResult, Grasp, HandModel, detect_grasp
 from harnesspick.perception.ranked_grasp import RankedGrasp
 from harnesspick.policy.closed_loop import AttemptResult, ClosedLoop, Devices, Observer, OpenLoop
 from harnesspick.policy.config import PolicyConfig
+from harnesspick.policy.grasp_memory import FailedGraspMemory
 from harnesspick.policy.tuning import OnlineTuner
 
 
@@ -118,6 +119,10 @@ class PickingMethod:
                  use_ranker_action: bool = False):
         self.name, self.policy, self.ranker = name, policy, ranker
         self.use_ranker_action = use_ranker_action
+        lc = policy.cfg.loop
+        self.memory = FailedGraspMemory(lc.failed_grasp_radius, lc.failed_grasp_change)
+        """Grasp spots that failed in earlier attempts (``loop.remember_failed_grasps``); a run's records keep it."""
+        self.attempts_made = 0
 
     @property
     def tuner(self) -> OnlineTuner:
@@ -133,11 +138,21 @@ class PickingMethod:
         return cands, res, hm
 
     def attempt(self, dev: Devices, camera: DepthCamera, observer: Observer | None = None) -> AttemptResult:
+        """One attempt on the camera's view: candidates, the memory's skips, the policy; the memory learns the
+        candidates that failed."""
+        k, self.attempts_made = self.attempts_made, self.attempts_made + 1
         cands, res, hm = self.candidates(camera)
+        skipped: list[str] = []
+        if cands and self.policy.cfg.loop.remember_failed_grasps:
+            found = len(cands)
+            cands, repeats = self.memory.split(hm, cands)
+            skipped = [f"candidate {i} skipped (no motion): the grasp of attempt {s.attempt} at this spot failed "
+                       f"({s.reason}) and the height map there is unchanged" for i, _, s in repeats]
+            if not cands:
+                return self._stalled(f"all {found} grasp candidates failed before on spots the height map shows "
+                                     "unchanged: nothing new to try", skipped)
         if not cands:
-            r = AttemptResult(outcome="grasp_failed", message=f"FGE found no grasp: {res.message}")
-            r.thresholds_before = r.thresholds_after = self.tuner.snapshot()
-            return r
+            return self._stalled(f"FGE found no grasp: {res.message}", skipped)
         if isinstance(self.policy, OpenLoop):
             action = None
             if self.use_ranker_action:
@@ -146,9 +161,17 @@ class PickingMethod:
             out = self.policy.attempt(dev, cands, observer, action=action, height_map=hm)
         else:
             out = self.policy.attempt(dev, cands, observer, height_map=hm)
-        out.decisions.insert(0, f"{self.name}: {len(cands)} candidates ({res.message}); ranker "
-                                f"{self.ranker.name if self.ranker else 'none (FGE order)'}")
+        if self.policy.cfg.loop.remember_failed_grasps:
+            self.memory.remember(hm, cands, out.candidates, k)
+        out.decisions[:0] = [f"{self.name}: {len(cands)} candidates ({res.message}); ranker "
+                             f"{self.ranker.name if self.ranker else 'none (FGE order)'}", *skipped]
         return out
+
+    def _stalled(self, message: str, decisions: list[str]) -> AttemptResult:
+        r = AttemptResult(outcome="grasp_failed", message=message, decisions=[*decisions, f"end: {message}"],
+                          stalled=True)
+        r.thresholds_before = r.thresholds_after = self.tuner.snapshot()
+        return r
 
 
 MethodFactory = Callable[[PolicyConfig, Ranker | None], PickingMethod]

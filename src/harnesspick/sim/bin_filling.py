@@ -49,6 +49,7 @@ from harnesspick.sim.engine import Simulation, SimulationDiverged, body_speeds
 from harnesspick.sim.harness import HarnessSpec, add_harness, harness_body_ids
 from harnesspick.sim.interlocked_fill import InterlockConfig
 from harnesspick.sim.layout import CellLayout, add_bin, physics_options, set_drop_walls
+from harnesspick.sim.shuffle import ShuffleConfig, shuffle_recipe
 
 log = logging.getLogger(__name__)
 
@@ -91,6 +92,9 @@ class FillConfig(BaseModel):
     interlock: InterlockConfig | None = Field(
         None, description="build an interlocked bin instead of pouring (sim/interlocked_fill.py, issue 21: candidates,"
         " not calibrated); None: the poured bins of this procedure")
+    shuffle: ShuffleConfig | None = Field(
+        None, description="after the pour, shuffle the bin by hand: harnesses pulled up from inside the pile"
+        " (sim/shuffle.py, issue 21: a candidate, not calibrated); None: the pour as it settled")
 
 
 @dataclass
@@ -419,8 +423,15 @@ def bin_scene_key(harness: HarnessSpec, n: int, seed: int, layout: CellLayout, c
         from harnesspick.sim.interlocked_fill import interlock_scene_key
 
         return interlock_scene_key(harness, n, seed, layout, cfg.interlock)
-    return scene_key(RECIPE, harness.digest(), n, seed, layout.main_bin.model_dump(mode="json"),
-                     cfg.model_dump(mode="json", exclude={"reload_stir_duration", "reload_mode", "interlock"}))
+    settings = cfg.model_dump(mode="json", exclude={"reload_stir_duration", "reload_mode", "interlock", "shuffle"})
+    if cfg.shuffle is not None:  # a shuffled pour: its own recipe, the shuffle's settings in the key
+        settings = {**settings, "shuffle": cfg.shuffle.model_dump(mode="json")}
+    return scene_key(bin_recipe(cfg), harness.digest(), n, seed, layout.main_bin.model_dump(mode="json"), settings)
+
+
+def bin_recipe(cfg: FillConfig) -> str:
+    """The recipe name of the (poured) bins of ``cfg``: ``RECIPE``, with the shuffle's suffix where it shuffles."""
+    return RECIPE if cfg.shuffle is None else RECIPE + shuffle_recipe(cfg.shuffle)
 
 
 def fill_bin(
@@ -450,6 +461,16 @@ def fill_bin(
         return interlocked_bin(harness, n, seed, layout, cfg.interlock, cache_dir, rebuild=pour)
     key = bin_scene_key(harness, n, seed, layout, cfg)
     cache = bin_cache_dir(cache_dir) / bin_file_name(harness.name, n, seed, key)
+    if cfg.shuffle is not None:  # the pour of the same seed (shipped where it is), then shuffled; cached
+        if not pour and cache.exists():
+            try:
+                return _load(cache, harness, "cache")
+            except ValueError as e:
+                log.warning("ignoring unreadable cached scene %s: %s", cache, e)
+        poured = fill_bin(harness, n, seed, layout, cfg.model_copy(update={"shuffle": None}), cache_dir, pour=pour)
+        sb = _shuffled(layout, poured, cfg, seed)
+        _save(cache, sb, key, bin_recipe(cfg))
+        return sb
     if not pour:
         shipped = ShippedBins(RECIPE).path(harness.name, n, seed, key)
         if shipped is not None:
@@ -530,14 +551,30 @@ def reload_bin(
         sb.stats["reload_seed"] = seed
         sb.stats["attempts"] = attempt + 1
         sb.stats["rejections"] = reasons
+        if cfg.shuffle is not None and cfg.reload_mode == "repour":
+            sb = _shuffled(layout, sb, cfg, seed)
         return sb
     raise BinFillError(f"could not reload the bin of {current.n} '{current.harness.name}' harnesses (seed {seed}): "
                        + "; ".join(reasons))
 
 
-def _save(path: Path, sb: SettledBin, key: str) -> None:
+def _shuffled(layout: CellLayout, sb: SettledBin, cfg: FillConfig, seed: int) -> SettledBin:
+    """``sb`` shuffled by ``cfg.shuffle`` (:func:`harnesspick.sim.shuffle.shuffle_bin`); a shuffle that cannot keep
+    the pile in the bin at rest is a :class:`BinFillError`."""
+    from harnesspick.sim.shuffle import ShuffleRejected, shuffle_bin
+
+    assert cfg.shuffle is not None
+    try:
+        out = shuffle_bin(layout, sb, cfg.shuffle, seed)
+    except ShuffleRejected as e:
+        raise BinFillError(str(e)) from e
+    out.stats["source"] = "shuffled"
+    return out
+
+
+def _save(path: Path, sb: SettledBin, key: str, recipe: str = RECIPE) -> None:
     meta = {"n": sb.n, "seed": sb.seed, "rest_seed": sb.rest_seed, "harness": sb.harness.name,
-            "harness_digest": sb.harness.digest(), "filling_version": FILLING_VERSION, "recipe": RECIPE, "key": key,
+            "harness_digest": sb.harness.digest(), "filling_version": FILLING_VERSION, "recipe": recipe, "key": key,
             "stats": {k: v for k, v in sb.stats.items() if k != "source"}}
     write_bin_file(path, meta, sb.qpos)
 
@@ -574,6 +611,7 @@ def shipped_seeds(harness: HarnessSpec, n: int, layout: CellLayout | None = None
     """Seeds of the shipped bins of exactly this harness spec, count, bin geometry and filling settings (sorted;
     empty where the package ships none)."""
     layout, cfg = layout or CellLayout(), cfg or FillConfig()
+    cfg = cfg.model_copy(update={"shuffle": None})  # a shuffled bin is the shipped pour of its seed, shuffled
     store = ShippedBins(RECIPE)
     return sorted(e.seed for e in store.entries()
                   if e.harness == harness.name and e.n == n and e.harness_digest == harness.digest()
