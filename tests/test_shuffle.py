@@ -1,0 +1,34 @@
+"""The shuffle-by-pulls bin option (sim/shuffle.py, ``FillConfig.shuffle``): a poured bin with harnesses pulled up
+from inside the pile, kept in the bin and at rest, cached under its own recipe, its pour the shipped one."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from harnesspick.sim.bin_filling import FillConfig, bin_recipe, bin_scene_key, fill_bin, shipped_seeds
+from harnesspick.sim.harness import get_harness_spec
+from harnesspick.sim.layout import CellLayout
+from harnesspick.sim.shuffle import ShuffleConfig
+
+
+def test_a_shuffled_bin_is_its_shipped_pour_with_harnesses_pulled_through(tmp_path):
+    spec, layout = get_harness_spec("medium"), CellLayout()
+    plain = FillConfig()
+    cfg = FillConfig(shuffle=ShuffleConfig(pulls=2, above=0.03))
+    assert bin_recipe(cfg) == "pour-v2+pulls-v1" and bin_recipe(plain) == "pour-v2"
+    assert bin_scene_key(spec, 5, 0, layout, cfg) != bin_scene_key(spec, 5, 0, layout, plain)
+    assert bin_scene_key(spec, 5, 0, layout, cfg) != bin_scene_key(
+        spec, 5, 0, layout, FillConfig(shuffle=ShuffleConfig(pulls=3, above=0.03)))
+    assert shipped_seeds(spec, 5, layout, cfg) == shipped_seeds(spec, 5, layout, plain)  # the refills' pool
+    poured = fill_bin(spec, 5, 0, layout, plain, cache_dir=tmp_path)
+    sb = fill_bin(spec, 5, 0, layout, cfg, cache_dir=tmp_path)
+    assert sb.stats["source"] == "shuffled" and poured.stats["source"] in ("shipped", "cache", "poured")
+    pulls = sb.stats["shuffle"]["pulls"]
+    assert len(pulls) == 2 and all(0 <= p["harness"] < 5 and p["rise"] > 0 for p in pulls)
+    moved = max(float(np.abs(sb.qpos[k] - poured.qpos[k]).max()) for k in sb.qpos)
+    assert moved > 0.01  # the pulls changed the pile
+    from harnesspick.sim.cell import rest_problems
+
+    assert rest_problems(sb) == []  # in the main bin, at rest, no deep penetration, in the full cell
+    again = fill_bin(spec, 5, 0, layout, cfg, cache_dir=tmp_path)
+    assert again.stats["source"] == "cache" and all(np.array_equal(again.qpos[k], sb.qpos[k]) for k in sb.qpos)
