@@ -1,9 +1,9 @@
 """The memory of failed grasp spots (policy/grasp_memory.py) and what a run does when it has nothing new to try.
 
 A grasp that failed on a bin the attempt left unchanged is skipped while the height map around it is unchanged, and
-tried again once the pile there moved. An attempt with nothing new to try makes no motion and is marked stalled: an
-Emptying run ends on it (recorded, counted once), a Standard run refills the bin. The memory goes into every record,
-so a resumed run goes on with it.
+tried again once the pile there moved. An attempt with nothing new to try makes no motion and is marked stalled;
+STALL_LIMIT of them in a row end an Emptying run or refill a Standard bin, and the rates count such a run once. The
+memory goes into every record, so a resumed run goes on with it.
 """
 
 from __future__ import annotations
@@ -126,8 +126,10 @@ def stalling_method(monkeypatch):
     methods.register_method("Stall-T")(lambda cfg, ranker: Stalling("Stall-T", OpenLoop(cfg)))
 
 
-def test_an_emptying_run_ends_on_a_stalled_attempt_and_a_standard_run_refills(stalling_method, tmp_path):
-    from harnesspick.experiments.runner import run_attempts
+def test_stalled_attempts_in_a_row_end_an_emptying_run_and_refill_a_standard_bin_and_count_once(
+        stalling_method, tmp_path):
+    from harnesspick.experiments.runner import STALL_LIMIT, run_attempts
+    from harnesspick.experiments.summary import summarize
 
     made = []
 
@@ -137,12 +139,19 @@ def test_an_emptying_run_ends_on_a_stalled_attempt_and_a_standard_run_refills(st
         made.append(s)
         return SimCell.create(h, n=k, seed=s)
 
-    recs = run_attempts("Stall-T", 4, tmp_path / "e.jsonl", task="emptying", n_objects=2, cell_factory=factory)
-    assert [r["stalled"] for r in recs] == [True] and recs[0]["truth"]["failure_mode"] == "A"
+    recs = run_attempts("Stall-T", 10, tmp_path / "e.jsonl", task="emptying", n_objects=2, cell_factory=factory)
+    assert len(recs) == STALL_LIMIT and all(r["stalled"] for r in recs)
+    assert [r["stall_streak"] for r in recs] == list(range(1, STALL_LIMIT + 1))
+    assert [bool(r.get("stall_repeat")) for r in recs] == [False] + [True] * (STALL_LIMIT - 1)
+    s = summarize(recs)
+    assert s["attempts"] == 1 and s["successes"] == 0 and s["failure_modes"] == {"A": 1}
+    assert s["stall_repeats"] == STALL_LIMIT - 1
     assert recs[0]["grasp_memory"] == {"shape": None, "spots": []}
-    again = run_attempts("Stall-T", 4, tmp_path / "e.jsonl", task="emptying", n_objects=2, cell_factory=factory)
-    assert len(again) == 1 and len(made) == 1  # resumed: the run had ended, nothing repeated
+    again = run_attempts("Stall-T", 10, tmp_path / "e.jsonl", task="emptying", n_objects=2, cell_factory=factory)
+    assert len(again) == STALL_LIMIT and len(made) == 1  # resumed: the run had ended, nothing repeated
     made.clear()
-    recs = run_attempts("Stall-T", 2, tmp_path / "s.jsonl", task="standard", n_objects=2, cell_factory=factory)
-    assert len(recs) == 2 and all(r["stalled"] for r in recs)
-    assert len(made) == 3 and all("refill_bin_seed" in r["reload"] for r in recs)  # a fresh bin after each
+    n = 2 * STALL_LIMIT
+    recs = run_attempts("Stall-T", n, tmp_path / "s.jsonl", task="standard", n_objects=2, cell_factory=factory)
+    refilled = ["reload" in r for r in recs]
+    assert refilled == ([False] * (STALL_LIMIT - 1) + [True]) * 2 and len(made) == 3  # a fresh bin after each stall
+    assert [r["stall_streak"] for r in recs] == list(range(1, STALL_LIMIT + 1)) * 2

@@ -12,7 +12,7 @@ from test_closed_loop import Grasp, const, make, names, ramp
 
 from harnesspick.devices.interfaces import CameraCalibration, IKSolution, MotionResult, Pose
 from harnesspick.perception.depth_image import HeightMap
-from harnesspick.perception.descent_check import DescentCheckConfig, HandVolume, check_descent
+from harnesspick.perception.descent_check import BinInterior, DescentCheckConfig, HandVolume, check_descent
 from harnesspick.policy.closed_loop import grasp_step
 from harnesspick.policy.config import PolicyConfig
 
@@ -356,3 +356,20 @@ def test_where_no_candidate_passes_those_skipped_for_their_swept_volume_are_trie
     _with_ik(dev, [])
     res = loop.run(dev, [more, less], height_map=hm)
     assert res.outcome == "grasp_failed" and "2 looked at, 2 skipped by the pre-check, 0 tried" in res.message
+
+
+def test_descent_beside_a_wall_meets_the_wall_whatever_the_pile():
+    """The height map is cropped inside the walls, so only the bin's interior shows a wall: a grasp 5 cm from the +x
+    inner face with the 110 mm hand body along x reaches 5 mm past it below the rim (blocked, rigid: ``wall``);
+    turned 90 deg (body 92 mm across) or 5 mm shallower than the rim minus the fingers, it is clear."""
+    hm = _map(np.zeros((300, 300)))  # a bare floor: nothing in the map blocks
+    interior = BinInterior((GRASP_X - 0.10, GRASP_Y, FLOOR_Z), (0.30, 0.56, 0.18))  # +x inner face at GRASP_X + 0.05
+    chk = check_descent(hm, _grasp_pose(), interior=interior)
+    assert not chk.clear and chk.wall and chk.part == "hand body", chk
+    assert "x wall" in chk.reason and "5 mm past its inner face" in chk.reason
+    assert chk.blocked_above == pytest.approx(0.18 - TIPS - HandVolume().finger_length)
+    along_y = Pose(_grasp_pose().position, np.array([0.0, 0.7071068, 0.7071068, 0.0]))
+    assert check_descent(hm, along_y, interior=interior).clear
+    shallow = Pose(np.array([GRASP_X, GRASP_Y, FLOOR_Z + 0.18 - HandVolume().finger_length + 0.005]), CLOSING_ALONG_X)
+    assert check_descent(hm, shallow, interior=interior).clear
+    assert check_descent(hm, _grasp_pose()).clear  # without the interior: the map alone

@@ -438,3 +438,30 @@ def test_a_grasp_whose_straight_approach_leaves_the_reach_is_approached_in_joint
     tip = np.asarray(arm.tool_pose().position)
     np.testing.assert_allclose(tip[:2], t.position[:2], atol=0.003)  # descended onto the grasp, not somewhere else
     cell.close()
+
+
+def test_the_slow_last_2_cm_of_a_descent_press_less_into_the_floor(cache):
+    """The descent's last 2 cm at the original's pace (about 1 s): grasps aimed 1 cm into the bare floor of the main
+    bin, at the spots of the bin the arm reaches, are stopped by the force guard on its first 20 Hz sample over F_max.
+    With the slow stage that reading's median is under half of the one-stage descent's (measured 90 N against 334 N:
+    at 20 Hz a fingertip on the floor presses 2 mm further per sample at 4 cm/s, against a stiff contact)."""
+    import re
+
+    cell = SimCell.create("medium", n=1, seed=0, cache_dir=cache)
+    p = CellPoses()
+    tripped: dict[float, list[float]] = {0.02: [], 0.0: []}
+    for dx in (-0.08, 0.0):
+        for dy in (-0.1, 0.1, 0.18):
+            g = Pose(np.array([p.main_bin_center[0] + dx, p.main_bin_center[1] + dy, p.main_bin_center[2] - 0.01]),
+                     np.array([0.0, 0.8314696, 0.5555702, 0.0]))
+            for stage in tripped:
+                cell.reset()
+                log = grasp(cell.robot.right, cell.robot.right_gripper, cell.wrist_ft, g, safe_height=p.safe_height,
+                            f_max=F_MAX, final_approach=stage)
+                if "approach failed" in log.message:
+                    continue  # out of the arm's reach from the safe height
+                assert not log.ok and "descent failed: blocked" in log.message, log.message
+                tripped[stage].append(float(re.search(r"\|F\| ([0-9.]+) N > F_max", log.message).group(1)))
+    assert len(tripped[0.02]) >= 4 and len(tripped[0.0]) == len(tripped[0.02])
+    assert F_MAX < np.median(tripped[0.02]) < 0.5 * np.median(tripped[0.0]), tripped
+    cell.close()

@@ -13,14 +13,15 @@ runs the same loop. Tasks (paper Sec. IV-B):
   :func:`~harnesspick.sim.bin_filling.refill_seed` (the shipped pool's next seed where the package ships bins of
   this harness and count, so the refills are the same on every machine); with ``"return"`` what left the bin is
   poured back onto the kept pile (:meth:`SimCell.reload`). After a failure that left every harness in the bin, the
-  next attempt starts from the bin as the failure left it, tangles and all; after one that stalled (nothing new to
-  try, see ``emptying``) the bin is refilled as after a success. A diverged attempt (whose state MuJoCo
-  reset) goes on with a fresh bin of seed ``seed + i + 1``. A cell without ground truth is refilled after the
-  attempts the policy believes delivered (outcome ``delivered`` or, open loop, ``released``).
-* ``emptying``: all attempts on one bin, nothing put back, until the main bin is empty, ``n`` attempts, or an
-  attempt that stalled (``"stalled": true``: no grasp found, or every candidate failed before on a spot the depth map
-  shows unchanged, :mod:`~harnesspick.policy.grasp_memory`; the robot made no motion, and every further attempt
-  would repeat it). The stalled attempt is recorded and counts as one failure.
+  next attempt starts from the bin as the failure left it, tangles and all; after :data:`STALL_LIMIT` attempts in a
+  row that stalled (nothing new to try, see ``emptying``) the bin is refilled as after a success. A diverged attempt
+  (whose state MuJoCo reset) goes on with a fresh bin of seed ``seed + i + 1``. A cell without ground truth is
+  refilled after the attempts the policy believes delivered (outcome ``delivered`` or, open loop, ``released``).
+* ``emptying``: all attempts on one bin, nothing put back, until the main bin is empty, ``n`` attempts, or
+  :data:`STALL_LIMIT` attempts in a row stalled (``"stalled": true``: FGE found no grasp, or every candidate failed
+  before on a spot the depth map shows unchanged, :mod:`~harnesspick.policy.grasp_memory`; the robot made no motion).
+  Every stalled attempt is recorded with ``stall_streak`` (its place in the run of stalled attempts); the rates count
+  a run of them once (``stall_repeat`` on all but the first, :func:`~harnesspick.experiments.summary.summarize`).
 * ``fresh``: attempt i on a fresh bin of seed ``seed + i`` (independent attempts; not a task of the paper).
 
 For ``standard`` and ``emptying`` the bin's state is checkpointed next to the JSONL file after every attempt
@@ -45,6 +46,11 @@ from harnesspick.policy.closed_loop import AttemptResult
 from harnesspick.policy.config import PolicyConfig
 from harnesspick.policy.methods import make_method, ranker_by_name
 from harnesspick.sim.engine import SimulationDiverged
+
+STALL_LIMIT = 3
+"""Attempts in a row with nothing new to try (no motion) that end an Emptying run or refill a Standard bin. Not one:
+the camera's noise and a pile still settling can show a new grasp on the next view (measured: an Emptying bin of
+15 medium gave FGE no grasp twice, then one that delivered, docs/bin-calibration.md). Such an attempt costs a view."""
 
 Task = Literal["standard", "emptying", "fresh"]
 TASKS: tuple[str, ...] = get_args(Task)
@@ -153,6 +159,7 @@ def run_attempts(
     checkpoint = Checkpoint(out)
     cell, bin_seed = None, seed
     ended = task == "emptying" and bool(done) and _emptying_ended(done[-1])
+    streak = _streak_after(done[-1]) if done else 0
     if task != "fresh" and done and not ended:
         cell, bin_seed = checkpoint.resume(make_cell, harness, n_objects, done[-1])
     for i in range(n):
@@ -194,6 +201,10 @@ def run_attempts(
             rec["force_plot"] = str(pth)
         if recording is not None:
             rec["rerun"] = str(recording.close(rec, res))
+        streak = streak + 1 if rec.get("stalled") else 0
+        rec["stall_streak"] = streak
+        if streak > 1:
+            rec["stall_repeat"] = True  # the rates count a run of stalled attempts once
         diverged = rec["outcome"] == "diverged"
         if task == "standard":
             if diverged:  # MuJoCo reset the state: the bin cannot go on; the next attempt gets a fresh one
@@ -213,6 +224,7 @@ def run_attempts(
                     cell.reload(_reload_seed(seed, i))
                     rec["reload"] = {"poured_again": cell.bin_stats.get("poured_again", [])}
                 rec["reload"]["wall_s"] = round(time.perf_counter() - t0, 2)
+        streak = _streak_after(rec)
         if task == "emptying" and diverged and before_state is not None:  # a rerun goes on from the state before
             cell.set_state(before_state)
         if task != "fresh":
@@ -244,10 +256,10 @@ def discard_run(out: str | Path) -> None:
 
 def _needs_refill(rec: dict) -> bool:
     """The standard task refills after a success, an attempt that left a harness outside the main bin or one that
-    stalled (nothing new to try: an experimenter reshuffles the bin); without ground truth, after an attempt the
-    policy believes delivered or one that stalled."""
+    ended :data:`STALL_LIMIT` stalled attempts in a row (nothing new to try: an experimenter reshuffles the bin);
+    without ground truth, after an attempt the policy believes delivered, or such a stall."""
     t = rec["truth"]
-    if rec.get("stalled"):
+    if rec.get("stall_streak", 0) >= STALL_LIMIT:
         return True
     if t is None:
         return rec["outcome"] in ("delivered", "released")
@@ -260,10 +272,14 @@ def _emptied(rec: dict) -> bool:
     return after is not None and "main_bin" not in after
 
 
+def _streak_after(rec: dict) -> int:
+    """Stalled attempts in a row the next attempt follows: none after a refill (a new bin)."""
+    return 0 if "reload" in rec else int(rec.get("stall_streak", 0))
+
+
 def _emptying_ended(rec: dict) -> bool:
-    """An Emptying run ends on an empty bin, or on an attempt that stalled: the robot had nothing new to try, and any
-    further attempt would repeat it."""
-    return _emptied(rec) or bool(rec.get("stalled"))
+    """An Emptying run ends on an empty bin, or after :data:`STALL_LIMIT` attempts in a row with nothing new to try."""
+    return _emptied(rec) or rec.get("stall_streak", 0) >= STALL_LIMIT
 
 
 def _reload_seed(seed: int, attempt: int) -> int:

@@ -16,7 +16,11 @@ def wilson_interval(k: int, n: int) -> tuple[float, float]:
 def summarize(records: list[dict]) -> dict:
     """Success rate with its 95 % Wilson score interval (30 attempts at 73 % span 56-86 %), failure modes and
     primitive counts of a set of records. Records without ground truth (``"truth": null``, a real cell) count in
-    ``attempts`` and the primitive counts but not in the success rate; ``without_truth`` then says how many."""
+    ``attempts`` and the primitive counts but not in the success rate; ``without_truth`` then says how many. A run of
+    stalled attempts (no motion: nothing new to try, ``experiments/runner.py``) counts once: its repeats
+    (``stall_repeat``) are left out of everything but ``stall_repeats``."""
+    repeats = sum(1 for r in records if r.get("stall_repeat"))
+    records = [r for r in records if not r.get("stall_repeat")]
     n_all = len(records)
     judged = [r for r in records if r["truth"] is not None]
     n = len(judged)
@@ -32,4 +36,6 @@ def summarize(records: list[dict]) -> dict:
            "regrasps": sum(r["n_regrasp"] for r in records), "circles": sum(r["n_circle"] for r in records)}
     if n < n_all:
         out["without_truth"] = n_all - n
+    if repeats:
+        out["stall_repeats"] = repeats
     return out

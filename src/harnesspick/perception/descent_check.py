@@ -7,7 +7,10 @@ the tips. Every height-map pixel is placed in the base frame through the camera 
 the pixel, cut at the pixel's own height), so the check does not depend on the map's scale or the camera's tilt.
 
 A part meets the pile when a pixel inside its footprint stands higher than the part's lower face at the end of the
-descent (plus ``tolerance``): the descent would stop that far short of the grasp. Holes (NaN, no return) are not
+descent (plus ``tolerance``): the descent would stop that far short of the grasp. Given the bin's interior
+(:class:`BinInterior`), a part whose footprint reaches past a wall's inner face while its lower face ends below the
+rim meets the wall (the height map is cropped inside the walls, so it does not show them): a rigid block, which no
+push gets through. Holes (NaN, no return) are not
 counted, as the policy's FGE counts them as floor (``PolicyConfig.fge``); the descent's force guard stops a hand that
 meets what the scanner did not see.
 
@@ -61,13 +64,21 @@ class DescentCheckConfig(BaseModel):
 
 
 @dataclass(frozen=True)
+class BinInterior:
+    """The bin's inner box in the base frame: the centre of its floor and its inner size (x, y, height), m."""
+
+    floor_center: tuple[float, float, float]
+    size: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
 class DescentCheck:
     """The answer of :func:`check_descent`.
 
     ``clear``: nothing blocks the descent. ``part``: what meets the pile first ("fingers" / "hand body"; '' when
     clear). ``blocked_above``: how far above the grasp depth the descent would stop (m, 0 when clear).
     ``hit_height``: the highest pile point under that part (m above the bin floor; NaN when clear). ``reason``:
-    for the record.
+    for the record. ``wall``: the part meets a wall of the bin (rigid: no push gets through), not the pile.
     """
 
     clear: bool
@@ -75,6 +86,7 @@ class DescentCheck:
     blocked_above: float = 0.0
     hit_height: float = float("nan")
     reason: str = ""
+    wall: bool = False
 
 
 def _pixel_points(hm: HeightMap, centre: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
@@ -110,10 +122,12 @@ def _pixel_points(hm: HeightMap, centre: np.ndarray, radius: float) -> tuple[np.
     return xy[good], z[good]
 
 
-def check_descent(hm: HeightMap, grasp_pose: Pose, config: DescentCheckConfig | None = None) -> DescentCheck:
+def check_descent(hm: HeightMap, grasp_pose: Pose, config: DescentCheckConfig | None = None,
+                  interior: BinInterior | None = None) -> DescentCheck:
     """Check the straight-down descent to ``grasp_pose`` (base frame, fingertips' target, x = closing direction)
     against the height map ``hm`` (which needs its camera calibration): the open fingers down to the tips' target,
-    the hand body down to ``finger_length`` above it. Raises ValueError for a map without calibration."""
+    the hand body down to ``finger_length`` above it; and, with ``interior``, against the bin's walls (checked
+    first: a wall is met whatever the pile). Raises ValueError for a map without calibration."""
     if hm.calibration is None:
         raise ValueError("check_descent needs a height map with its camera calibration (pixels to base frame)")
     cfg = config or DescentCheckConfig()
@@ -127,12 +141,16 @@ def check_descent(hm: HeightMap, grasp_pose: Pose, config: DescentCheckConfig | 
     ya = np.array([-xa[1], xa[0]])
     half_out = hand.opening / 2 + hand.finger_thickness
     radius = math.hypot(max(hand.body_along / 2, half_out), max(hand.body_across, hand.finger_width) / 2)
+    tips = float(c[2])
+    if interior is not None:
+        hit = _wall_hit(interior, c[:2], xa, ya, tips, hand)
+        if hit is not None:
+            return hit
     xy, z = _pixel_points(hm, c[:2], radius)
     if z.size == 0:
         return DescentCheck(True, reason="no valid height-map pixel under the hand")
     d = xy - c[:2]
     a, b = np.abs(d @ xa), np.abs(d @ ya)
-    tips = float(c[2])
     parts = (
         ("fingers", (a >= hand.opening / 2) & (a <= half_out) & (b <= hand.finger_width / 2), tips),
         ("hand body", (a <= hand.body_along / 2) & (b <= hand.body_across / 2), tips + hand.finger_length),
@@ -151,3 +169,28 @@ def check_descent(hm: HeightMap, grasp_pose: Pose, config: DescentCheckConfig | 
                 f"{(tips - hm.floor_z) * 1e3:.0f} mm)",
             )
     return worst
+
+
+def _wall_hit(interior: BinInterior, c: np.ndarray, xa: np.ndarray, ya: np.ndarray, tips: float,
+              hand: HandVolume) -> DescentCheck | None:
+    """The first part (fingers, then hand body) whose footprint at the end of the descent reaches past a wall's inner
+    face while its lower face is below the rim; None if none does."""
+    centre, size = np.asarray(interior.floor_center, float), np.asarray(interior.size, float)
+    rim = float(centre[2] + size[2])
+    lo, hi = centre[:2] - size[:2] / 2, centre[:2] + size[:2] / 2
+    half_out = hand.opening / 2 + hand.finger_thickness
+    parts = (("fingers", half_out, hand.finger_width / 2, tips),
+             ("hand body", hand.body_along / 2, hand.body_across / 2, tips + hand.finger_length))
+    for name, ha, hb, bottom in parts:
+        if bottom >= rim:
+            continue
+        corners = np.array([c + sa * ha * xa + sb * hb * ya for sa in (-1, 1) for sb in (-1, 1)])
+        past = np.maximum(lo - corners.min(axis=0), corners.max(axis=0) - hi)
+        if (past > 0).any():
+            axis = "xy"[int(np.argmax(past))]
+            above = rim - bottom
+            return DescentCheck(False, name, above, rim - float(centre[2]),
+                                f"swept volume: the {name} would meet the bin's {axis} wall, reaching "
+                                f"{past.max() * 1e3:.0f} mm past its inner face {above * 1e3:.0f} mm below the rim",
+                                wall=True)
+    return None

@@ -33,7 +33,7 @@ import numpy as np
 from harnesspick.devices.errors import DeviceError, StateLostError
 from harnesspick.devices.interfaces import Arm, Chest, DepthCamera, ForceTorqueSensor, Gripper, Pose, WrenchSample
 from harnesspick.perception.depth_image import HeightMap
-from harnesspick.perception.descent_check import check_descent
+from harnesspick.perception.descent_check import BinInterior, check_descent
 from harnesspick.perception.hanging_cable import HangingCableLocator
 from harnesspick.policy.config import PolicyConfig
 from harnesspick.policy.tuning import OnlineTuner
@@ -257,9 +257,10 @@ class _Attempt:
                     why = why or f"unreachable: grasp pose {np.round(target.position, 3).tolist()} m: {ik_g.reason}"
                     continue
                 if height_map is not None and height_map.calibration is not None and c.loop.check_descent:
-                    chk = check_descent(height_map, pose, c.descent)
-                    if not chk.clear:
-                        return Precheck(chk.reason, turned, z, chk.blocked_above)
+                    chk = check_descent(height_map, pose, c.descent,
+                                        BinInterior(c.poses.main_bin_center, c.poses.main_bin_size))
+                    if not chk.clear:  # a wall does not give: no push fallback for it
+                        return Precheck(chk.reason, turned, z, None if chk.wall else chk.blocked_above)
                 return Precheck("", turned, z)
         lower = f", nor from {len(heights) - 1} lower approach heights down to z {heights[-1]:.3f} m" \
             if len(heights) > 1 else ""

@@ -52,6 +52,7 @@ def approach_and_grasp_poses(grasp_pose: Pose, safe_height: float, current: Pose
 def grasp(
     arm: Arm, gripper: Gripper, ft: ForceTorqueSensor, grasp_pose: Pose, safe_height: float,
     speed_scale: float = 1.0, tare_settle: float = 1.1, *, f_max: float, turned: bool = False,
+    final_approach: float = 0.0, final_speed_scale: float = 0.2,
 ) -> PrimitiveLog:
     """Move above the grasp at base z = ``safe_height`` (clear of the bin rim), tare the sensor with the empty
     hand at rest, descend straight down (stopping if the wrist force exceeds ``f_max``: the hand met a wall or
@@ -59,7 +60,15 @@ def grasp(
     joint-space move where the line leaves the arm's reach (``params["approach"]`` says which).
     ``params["closed_width"]``: the jaw width after closing (m); whether that is a grasp is the caller's call
     (``LoopConfig.empty_width``). ``turned``: take the other of the two symmetric wrist rolls
-    (:func:`approach_and_grasp_poses`), where the policy's pre-check found only that one in reach."""
+    (:func:`approach_and_grasp_poses`), where the policy's pre-check found only that one in reach.
+
+    With ``final_approach`` > 0 (m) the descent's last part is slow, at ``final_speed_scale``, as the original's
+    pick (``calcJointSeqPick``: to z + 0.02 m, then to z in 1.0 s): at 0.2 of the cell's rated tool speed and
+    acceleration (0.5 m/s, 2 m/s^2) the last 2 cm take about 1 s, at most 4 cm/s. The force guard reads the 20 Hz
+    sensor (the original's poll), so a hand meeting the rigid floor stops on a reading well over ``f_max``: on the
+    bare floor a median of 90 N with a 2 cm slow stage, 334 N without (tests/test_primitives_sim.py). Off (0) by
+    default: with it on, the lone harness of seed 0 was grasped a little differently and stayed draped over the
+    opened hand after the put (docs/closed-loop.md), a put defect to fix first."""
     log = PrimitiveLog("grasp", {"position": [float(x) for x in grasp_pose.position],
                                  "safe_height": safe_height, "turned": turned})
     above, target = approach_and_grasp_poses(grasp_pose, safe_height, arm.tool_pose(), turned)
@@ -85,13 +94,18 @@ def grasp(
     # Tare at rest: hold still for longer than the sensor's tare window so no motion transients remain.
     log.motions.append(arm.move_joints(arm.joint_positions(), duration=tare_settle))
     ft.tare()
-    guard = ForceGuard(ft, None, f_max).begin()  # unguarded, a hand driven into a wall reached 450 N (measured)
-    res = arm.move_tool(target, speed_scale=0.5 * speed_scale, linear=True, monitor=guard)
-    log.motions.append(res)
-    if not res.completed:
-        why = f"blocked, {guard.reason}" if guard.safety else res.reason
-        log.ok, log.message = False, f"descent failed: {why}"
-        return log
+    stages = [(target, 0.5 * speed_scale)]
+    if final_approach > 0.0 and above.position[2] - target.position[2] > final_approach:
+        pre = Pose(np.asarray(target.position, float) + np.array([0.0, 0.0, final_approach]), target.quaternion)
+        stages = [(pre, 0.5 * speed_scale), (target, final_speed_scale * speed_scale)]
+    for goal, scale in stages:
+        guard = ForceGuard(ft, None, f_max).begin()  # unguarded, a hand driven into a wall reached 450 N (measured)
+        res = arm.move_tool(goal, speed_scale=scale, linear=True, monitor=guard)
+        log.motions.append(res)
+        if not res.completed:
+            why = f"blocked, {guard.reason}" if guard.safety else res.reason
+            log.ok, log.message = False, f"descent failed: {why}"
+            return log
     gripper.close()
     log.params["closed_width"] = float(gripper.width())  # what a real gripper reports: the policy tells empty from it
     if not gripper.is_closed():
