@@ -461,28 +461,32 @@ def fill_bin(
         return interlocked_bin(harness, n, seed, layout, cfg.interlock, cache_dir, rebuild=pour)
     key = bin_scene_key(harness, n, seed, layout, cfg)
     cache = bin_cache_dir(cache_dir) / bin_file_name(harness.name, n, seed, key)
-    if cfg.shuffle is not None:  # the pour of the same seed (shipped where it is), then shuffled; cached
-        if not pour and cache.exists():
-            try:
-                return _load(cache, harness, "cache")
-            except ValueError as e:
-                log.warning("ignoring unreadable cached scene %s: %s", cache, e)
-        poured = fill_bin(harness, n, seed, layout, cfg.model_copy(update={"shuffle": None}), cache_dir, pour=pour)
-        sb = _shuffled(layout, poured, cfg, seed)
-        _save(cache, sb, key, bin_recipe(cfg))
-        return sb
     if not pour:
-        shipped = ShippedBins(RECIPE).path(harness.name, n, seed, key)
+        shipped = ShippedBins(RECIPE).path(harness.name, n, seed, key) if cfg.shuffle is None else None
         if shipped is not None:
             return _load(shipped, harness, "shipped")  # package data: an unreadable one is an install error, raised
-        if cache.exists():
-            try:
-                return _load(cache, harness, "cache")
-            except ValueError as e:  # a corrupt cache entry is rebuilt, not trusted
-                log.warning("ignoring unreadable cached scene %s: %s", cache, e)
-    sb = pour_bin(harness, n, seed, layout, cfg)
-    _save(cache, sb, key)
+        cached = _cached(cache, harness)
+        if cached is not None:
+            return cached
+    if cfg.shuffle is not None:  # the pour of the same seed (shipped where it is), then shuffled
+        poured = fill_bin(harness, n, seed, layout, cfg.model_copy(update={"shuffle": None}), cache_dir, pour=pour)
+        sb = _shuffled(layout, poured, cfg, seed)
+    else:
+        sb = pour_bin(harness, n, seed, layout, cfg)
+    _save(cache, sb, key, bin_recipe(cfg))
     return sb
+
+
+def _cached(path: Path, harness: HarnessSpec) -> SettledBin | None:
+    """The cached bin at ``path``, or None where there is none or it is unreadable (a corrupt cache entry is rebuilt,
+    not trusted)."""
+    if not path.exists():
+        return None
+    try:
+        return _load(path, harness, "cache")
+    except ValueError as e:
+        log.warning("ignoring unreadable cached scene %s: %s", path, e)
+        return None
 
 
 def pour_bin(harness: HarnessSpec, n: int, seed: int, layout: CellLayout, cfg: FillConfig) -> SettledBin:
