@@ -67,8 +67,8 @@ def grasp(
     acceleration (0.5 m/s, 2 m/s^2) the last 2 cm take about 1 s, at most 4 cm/s. The force guard reads the 20 Hz
     sensor (the original's poll), so a hand meeting the rigid floor stops on a reading well over ``f_max``: on the
     bare floor a median of 90 N with a 2 cm slow stage, 334 N without (tests/test_primitives_sim.py). Off (0) by
-    default: with it on, the lone harness of seed 0 was grasped a little differently and stayed draped over the
-    opened hand after the put (docs/closed-loop.md), a put defect to fix first."""
+    default: with it on, the lone harness of seed 0 was grasped a little differently and was laid across the goal
+    bin's wall by the transport (docs/closed-loop.md), a transport defect to fix first."""
     log = PrimitiveLog("grasp", {"position": [float(x) for x in grasp_pose.position],
                                  "safe_height": safe_height, "turned": turned})
     above, target = approach_and_grasp_poses(grasp_pose, safe_height, arm.tool_pose(), turned)
