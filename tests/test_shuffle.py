@@ -4,6 +4,8 @@ from inside the pile, kept in the bin and at rest, cached under its own recipe, 
 from __future__ import annotations
 
 import numpy as np
+import pytest
+from pydantic import ValidationError
 
 from harnesspick.sim.bin_filling import FillConfig, bin_recipe, bin_scene_key, fill_bin, shipped_seeds
 from harnesspick.sim.harness import get_harness_spec
@@ -32,3 +34,10 @@ def test_a_shuffled_bin_is_its_shipped_pour_with_harnesses_pulled_through(tmp_pa
     assert rest_problems(sb) == []  # in the main bin, at rest, no deep penetration, in the full cell
     again = fill_bin(spec, 5, 0, layout, cfg, cache_dir=tmp_path)
     assert again.stats["source"] == "cache" and all(np.array_equal(again.qpos[k], sb.qpos[k]) for k in sb.qpos)
+
+
+def test_a_fill_config_takes_one_recipe():
+    with pytest.raises(ValidationError, match="set one of them, not both"):
+        FillConfig(interlock={"design": "rings"}, shuffle={"pulls": 2})
+    with pytest.raises(ValidationError, match="pulls"):
+        FillConfig(shuffle={"pulls": 0})

@@ -31,7 +31,7 @@ from typing import Literal
 
 import mujoco
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from harnesspick.devices.errors import HarnesspickError
 from harnesspick.sim.bin_store import (
@@ -95,6 +95,13 @@ class FillConfig(BaseModel):
     shuffle: ShuffleConfig | None = Field(
         None, description="after the pour, shuffle the bin by hand: harnesses pulled up from inside the pile"
         " (sim/shuffle.py, issue 21: a candidate, not calibrated); None: the pour as it settled")
+
+    @model_validator(mode="after")
+    def _one_recipe(self) -> FillConfig:
+        if self.interlock is not None and self.shuffle is not None:
+            raise ValueError("fill.interlock builds a bin instead of pouring it, fill.shuffle shuffles a poured bin: "
+                             "set one of them, not both")
+        return self
 
 
 @dataclass
