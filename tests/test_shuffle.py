@@ -32,6 +32,9 @@ def test_a_shuffled_bin_is_its_shipped_pour_with_harnesses_pulled_through(tmp_pa
     from harnesspick.sim.cell import rest_problems
 
     assert rest_problems(sb) == []  # in the main bin, at rest, no deep penetration, in the full cell
+    over = fill_bin(spec, 5, 0, layout, FillConfig(shuffle=ShuffleConfig(pulls=1, over_top=True)), cache_dir=tmp_path)
+    p = over.stats["shuffle"]["pulls"][0]
+    assert p["over"] is not None and p["over"] != p["harness"] and rest_problems(over) == []
     again = fill_bin(spec, 5, 0, layout, cfg, cache_dir=tmp_path)
     assert again.stats["source"] == "cache" and all(np.array_equal(again.qpos[k], sb.qpos[k]) for k in sb.qpos)
 

@@ -5,8 +5,9 @@ lying over everything (docs/bin-calibration.md, tenth round: what Lift-G raised 
 24 attempts), so the harness a top-down grasp finds is free. A person shuffling grabs a harness from deep in the pile
 and pulls it up through the others. Here an ideal hand (a weld to a kinematic body, as the probe's) takes a random
 cable link of the harness whose centre of mass lies lowest (not one of the last three pulled), raises it straight up
-at ``speed`` until it is ``above`` over the pile's top, and lets go; the pile settles before the next pull. The pulled
-harness then lies over the pile with its ends still under the others.
+at ``speed`` until it is ``above`` over the pile's top, and lets go (with ``over_top``: first carries it, at the same
+height, over the centre of mass of the harness lying highest); the pile settles before the next pull. The pulled
+harness then lies over the pile (or across its top harness) with its ends still under the others.
 
 Two interpretable parameters set how shuffled a bin is: ``pulls`` (harnesses pulled per bin) and ``above`` (how far
 over the pile's top a pull ends, m). Masses, stiffness and friction are the harness spec's, untouched.
@@ -39,6 +40,9 @@ class ShuffleConfig(BaseModel):
     pulls: int = Field(8, ge=1, le=100, description="harnesses pulled up through the pile, one after another")
     above: float = Field(0.15, ge=0.0, le=0.5, description="m over the pile's top where a pulled link is let go")
     speed: float = Field(0.25, gt=0.0, le=1.0, description="m/s, the hand's pull (a person's unhurried pull)")
+    over_top: bool = Field(
+        False, description="after the rise, carry the pulled link over the centre of mass of the harness lying highest"
+        " and let go there, so the pulled loop, its ends still under the others, lies across the top harness")
     settle: float = Field(2.0, gt=0.0, description="s at most the pile settles after each pull")
     rest_speed: float = Field(0.01, gt=0.0, description="m/s: the pile is at rest when every body is slower")
     rest_timeout: float = Field(6.0, gt=0.0, description="s the shuffled pile may take to come to rest, else redrawn")
@@ -92,8 +96,18 @@ def _shuffle_once(layout: CellLayout, sb: SettledBin, cfg: ShuffleConfig, rng: n
         start = d.mocap_pos[mocap].copy()
         rise = max(0.0, top + cfg.above - float(start[2]))
         peak = 0.0
-        for k in range(int(round(rise / cfg.speed / dt))):
-            d.mocap_pos[mocap] = start + [0.0, 0.0, cfg.speed * dt * (k + 1)]
+        path = [start + [0.0, 0.0, cfg.speed * dt * (k + 1)] for k in range(int(round(rise / cfg.speed / dt)))]
+        over = None
+        if cfg.over_top:
+            coms = gt.coms()
+            over = int(max((j for j in range(sb.n) if j != i), key=lambda j: coms[j, 2]))
+            top_at = np.array([*coms[over, :2], start[2] + rise])
+            run = float(np.linalg.norm(top_at[:2] - start[:2]))
+            here = path[-1] if path else start
+            path += [here + (top_at - here) * (k + 1) / max(1, int(round(run / cfg.speed / dt)))
+                     for k in range(max(1, int(round(run / cfg.speed / dt))))]
+        for target in path:
+            d.mocap_pos[mocap] = target
             sim.step(1)
             peak = max(peak, weld_force(m, d, eq))
         d.eq_active[eq] = 0
@@ -103,7 +117,7 @@ def _shuffle_once(layout: CellLayout, sb: SettledBin, cfg: ShuffleConfig, rng: n
             t += 25 * dt
         pulled.append(i)
         log.append({"harness": i, "link_body": body, "from_z": round(float(start[2]), 3), "rise": round(rise, 3),
-                    "peak_N": round(peak, 2), "settle_s": round(t, 2)})
+                    "over": over, "peak_N": round(peak, 2), "settle_s": round(t, 2)})
     still, t = 0.0, 0.0
     while still < 0.25:
         if t > cfg.rest_timeout:
