@@ -44,3 +44,18 @@ def test_a_fill_config_takes_one_recipe():
         FillConfig(interlock={"design": "rings"}, shuffle={"pulls": 2})
     with pytest.raises(ValidationError, match="pulls"):
         FillConfig(shuffle={"pulls": 0})
+
+
+def test_pulls_per_harness_scales_the_pulls_with_the_bin():
+    from harnesspick.sim.shuffle import pulls_for
+
+    fixed = ShuffleConfig(pulls=6)
+    share = ShuffleConfig(pulls=6, pulls_per_harness=0.4)
+    assert [pulls_for(fixed, n) for n in (8, 15, 25, 40)] == [6, 6, 6, 6]
+    assert [pulls_for(share, n) for n in (8, 15, 25, 40)] == [3, 6, 10, 16]
+    assert pulls_for(ShuffleConfig(pulls_per_harness=0.01), 5) == 1  # at least one pull
+    spec, layout = get_harness_spec("medium"), CellLayout()
+    keys = {bin_scene_key(spec, 15, 0, layout, FillConfig(shuffle=c)) for c in (fixed, share)}
+    assert len(keys) == 2  # the share is part of the recipe's key
+    with pytest.raises(ValidationError, match="pulls_per_harness"):
+        ShuffleConfig(pulls_per_harness=0.0)

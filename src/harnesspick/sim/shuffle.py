@@ -9,8 +9,9 @@ at ``speed`` until it is ``above`` over the pile's top, and lets go (with ``over
 height, over the centre of mass of the harness lying highest); the pile settles before the next pull. The pulled
 harness then lies over the pile (or across its top harness) with its ends still under the others.
 
-Two interpretable parameters set how shuffled a bin is: ``pulls`` (harnesses pulled per bin) and ``above`` (how far
-over the pile's top a pull ends, m). Masses, stiffness and friction are the harness spec's, untouched.
+Two interpretable parameters set how shuffled a bin is: ``pulls`` (harnesses pulled per bin, or
+``pulls_per_harness``: the share of its harnesses) and ``above`` (how far over the pile's top a pull ends, m).
+Masses, stiffness and friction are the harness spec's, untouched.
 """
 
 from __future__ import annotations
@@ -38,6 +39,10 @@ class ShuffleConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     pulls: int = Field(8, ge=1, le=100, description="harnesses pulled up through the pile, one after another")
+    pulls_per_harness: float | None = Field(
+        None, gt=0.0, le=4.0, description="when set, replaces ``pulls``: round(this x the bin's harness count), at"
+        " least 1, so a bin of any size gets the same share of its harnesses pulled (a person shuffles a fuller bin"
+        " longer)")
     above: float = Field(0.15, ge=0.0, le=0.5, description="m over the pile's top where a pulled link is let go")
     speed: float = Field(0.25, gt=0.0, le=1.0, description="m/s, the hand's pull (a person's unhurried pull)")
     over_top: bool = Field(
@@ -47,6 +52,13 @@ class ShuffleConfig(BaseModel):
     rest_speed: float = Field(0.01, gt=0.0, description="m/s: the pile is at rest when every body is slower")
     rest_timeout: float = Field(6.0, gt=0.0, description="s the shuffled pile may take to come to rest, else redrawn")
     max_retries: int = Field(2, ge=0, description="redraws (from derived seeds) when a harness leaves the bin")
+
+
+def pulls_for(cfg: ShuffleConfig, n: int) -> int:
+    """The pulls a bin of ``n`` harnesses gets: ``cfg.pulls``, or ``cfg.pulls_per_harness`` x ``n`` rounded."""
+    if cfg.pulls_per_harness is None:
+        return cfg.pulls
+    return max(1, int(round(cfg.pulls_per_harness * n)))
 
 
 class ShuffleRejected(RuntimeError):
@@ -59,8 +71,8 @@ def shuffle_recipe(cfg: ShuffleConfig) -> str:
 
 
 def shuffle_bin(layout: CellLayout, sb: SettledBin, cfg: ShuffleConfig, seed: int) -> SettledBin:
-    """The bin ``sb`` after ``cfg.pulls`` pull-throughs (deterministic in ``seed`` on one machine; a draw that loses a
-    harness or does not come to rest is redrawn from a derived seed, at most ``cfg.max_retries`` times)."""
+    """The bin ``sb`` after :func:`pulls_for` pull-throughs (deterministic in ``seed`` on one machine; a draw that
+    loses a harness or does not come to rest is redrawn from a derived seed, at most ``cfg.max_retries`` times)."""
     reasons = []
     for attempt in range(cfg.max_retries + 1):
         rng = np.random.default_rng(np.random.SeedSequence([seed, attempt, 21]))
@@ -87,7 +99,7 @@ def _shuffle_once(layout: CellLayout, sb: SettledBin, cfg: ShuffleConfig, rng: n
     dt = m.opt.timestep
     log: list[dict] = []
     pulled: list[int] = []
-    for _ in range(cfg.pulls):
+    for _ in range(pulls_for(cfg, sb.n)):
         order = [int(i) for i in np.argsort(gt.coms()[:, 2]) if int(i) not in pulled[-3:]]
         i = order[0]
         body = int(rng.choice(links[i]))
