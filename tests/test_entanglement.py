@@ -188,3 +188,21 @@ def test_an_interlocked_ring_bin_starts_clear_settles_in_the_bin_and_stays_linke
     refilled = SimCell(re)
     assert refilled.truth.locations() == ["main_bin"] * 4
     refilled.close()
+
+
+def test_the_probe_follows_a_path_after_its_lift_and_a_lone_harness_drags_nothing(tmp_path):
+    """``lift_probe(path=...)``: waypoints are offsets from where the lift ends (bench/bench_circle_probe.py)."""
+    from harnesspick.sim.bin_filling import FillConfig, fill_bin
+    from harnesspick.sim.entanglement_probe import lift_probe
+    from harnesspick.sim.harness import get_harness_spec
+    from harnesspick.sim.layout import CellLayout
+
+    spec, layout = get_harness_spec("medium"), CellLayout()
+    sb = fill_bin(spec, 1, 0, layout, FillConfig(), cache_dir=tmp_path)
+    plain = lift_probe(layout, sb, lift_height=0.30)
+    path = np.array([[0.05, -0.10, 0.02], [0.0, -0.15, 0.05]])
+    moved = lift_probe(layout, sb, lift_height=0.30, path=path, path_speed=0.25)
+    assert np.allclose(np.subtract(moved.hand_end, plain.hand_end), path[-1], atol=1e-6)
+    assert moved.sim_s > plain.sim_s + (np.linalg.norm(path[0]) + np.linalg.norm(path[1] - path[0])) / 0.25 - 0.01
+    assert plain.dragged == [] and moved.dragged == []
+    assert moved.peak_force < 5 * moved.target_weight  # a lone harness carried along a 0.25 m/s path, no pile

@@ -431,8 +431,8 @@ def bin_scene_key(harness: HarnessSpec, n: int, seed: int, layout: CellLayout, c
 
         return interlock_scene_key(harness, n, seed, layout, cfg.interlock)
     settings = cfg.model_dump(mode="json", exclude={"reload_stir_duration", "reload_mode", "interlock", "shuffle"})
-    if cfg.shuffle is not None:  # a shuffled pour: its own recipe, the shuffle's settings in the key
-        settings = {**settings, "shuffle": cfg.shuffle.model_dump(mode="json")}
+    if cfg.shuffle is not None:  # a shuffled pour: its own recipe, the shuffle's set fields in the key
+        settings = {**settings, "shuffle": cfg.shuffle.model_dump(mode="json", exclude_none=True)}
     return scene_key(bin_recipe(cfg), harness.digest(), n, seed, layout.main_bin.model_dump(mode="json"), settings)
 
 

@@ -32,6 +32,8 @@ class ProbeResult:
     target_weight: float
     wall_s: float
     sim_s: float
+    hand_end: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """m, world: where the probe hand ended (the weld's point on the target)."""
 
     @property
     def entangled(self) -> bool:
@@ -62,8 +64,14 @@ def lift_probe(
     lift_speed: float = 0.12,
     hold: float = 1.0,
     rise_threshold: float = 0.05,
+    path: np.ndarray | None = None,
+    path_speed: float = 0.25,
 ) -> ProbeResult:
-    """Weld to the highest link of ``target`` (default: the harness owning the highest link), lift, count."""
+    """Weld to the highest link of ``target`` (default: the harness owning the highest link), lift, count.
+
+    With ``path`` (k x 3, m, world-frame offsets from where the lift ends), the hand then follows those waypoints in
+    straight segments at ``path_speed`` (m/s) before the hold: e.g. the prior work's helix, to compare a circling
+    lift with a plain one on the same bin."""
     t0 = time.perf_counter()
     model = probe_model(layout, sb)
     data = mujoco.MjData(model)
@@ -89,10 +97,21 @@ def lift_probe(
         sim.step(1)
         f = weld_force(model, data, eq)
         peak = max(peak, f)
+    if path is not None:
+        here = data.mocap_pos[mocap].copy()
+        for w in np.asarray(path, float).reshape(-1, 3):
+            goal = here + w
+            frm = data.mocap_pos[mocap].copy()
+            n = max(1, int(round(float(np.linalg.norm(goal - frm)) / path_speed / model.opt.timestep)))
+            for k in range(n):
+                data.mocap_pos[mocap] = frm + (goal - frm) * (k + 1) / n
+                sim.step(1)
+                peak = max(peak, weld_force(model, data, eq))
     sim.step(int(round(hold / model.opt.timestep)))
     final = weld_force(model, data, eq)
     dragged = [i for i in gt.raised_since(coms0, rise_threshold) if i != tgt]
-    return ProbeResult(tgt, dragged, peak, final, weight, time.perf_counter() - t0, float(data.time))
+    x, y, z = (float(v) for v in data.mocap_pos[mocap])
+    return ProbeResult(tgt, dragged, peak, final, weight, time.perf_counter() - t0, float(data.time), (x, y, z))
 
 
 def grasp_with_probe_hand(model: mujoco.MjModel, data: mujoco.MjData, body: int) -> tuple[int, int]:
