@@ -94,7 +94,7 @@ class FillConfig(BaseModel):
         " not calibrated); None: the poured bins of this procedure")
     shuffle: ShuffleConfig | None = Field(
         None, description="after the pour, shuffle the bin by hand: harnesses pulled up from inside the pile"
-        " (sim/shuffle.py, issue 21: a candidate, not calibrated); None: the pour as it settled")
+        " (sim/shuffle.py; measured, not adopted: docs/bin-calibration.md, eleventh round); None: the pour as is")
 
     @model_validator(mode="after")
     def _one_recipe(self) -> FillConfig:
