@@ -190,8 +190,9 @@ def test_an_interlocked_ring_bin_starts_clear_settles_in_the_bin_and_stays_linke
     refilled.close()
 
 
-def test_the_probe_follows_a_path_after_its_lift_and_a_lone_harness_drags_nothing(tmp_path):
-    """``lift_probe(path=...)``: waypoints are offsets from where the lift ends (bench/bench_circle_probe.py)."""
+def test_the_probe_follows_a_path_and_a_spin_after_its_lift_and_a_lone_harness_drags_nothing(tmp_path):
+    """``lift_probe(path=..., spin=...)``: waypoints are offsets from where the lift ends, the spin rolls the hand
+    and brings it back (bench/bench_circle_probe.py)."""
     from harnesspick.sim.bin_filling import FillConfig, fill_bin
     from harnesspick.sim.entanglement_probe import lift_probe
     from harnesspick.sim.harness import get_harness_spec
@@ -206,3 +207,6 @@ def test_the_probe_follows_a_path_after_its_lift_and_a_lone_harness_drags_nothin
     assert moved.sim_s > plain.sim_s + (np.linalg.norm(path[0]) + np.linalg.norm(path[1] - path[0])) / 0.25 - 0.01
     assert plain.dragged == [] and moved.dragged == []
     assert moved.peak_force < 5 * moved.target_weight  # a lone harness carried along a 0.25 m/s path, no pile
+    spun = lift_probe(layout, sb, lift_height=0.30, spin=(1.0, 2.0))  # +1 rad, -1 rad, back: 4 rad at 2 rad/s
+    assert spun.sim_s == pytest.approx(plain.sim_s + 2.0, abs=0.01) and spun.dragged == []
+    assert np.allclose(spun.hand_end, plain.hand_end)

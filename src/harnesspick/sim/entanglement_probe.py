@@ -66,12 +66,14 @@ def lift_probe(
     rise_threshold: float = 0.05,
     path: np.ndarray | None = None,
     path_speed: float = 0.25,
+    spin: tuple[float, float] | None = None,
 ) -> ProbeResult:
     """Weld to the highest link of ``target`` (default: the harness owning the highest link), lift, count.
 
     With ``path`` (k x 3, m, world-frame offsets from where the lift ends), the hand then follows those waypoints in
     straight segments at ``path_speed`` (m/s) before the hold: e.g. the prior work's helix, to compare a circling
-    lift with a plain one on the same bin."""
+    lift with a plain one on the same bin. With ``spin`` = (theta rad, omega rad/s) the hand then rolls about the
+    vertical through the grasp, +theta, -theta and back at omega (the cell's two-way wrist spin)."""
     t0 = time.perf_counter()
     model = probe_model(layout, sb)
     data = mujoco.MjData(model)
@@ -105,6 +107,20 @@ def lift_probe(
             n = max(1, int(round(float(np.linalg.norm(goal - frm)) / path_speed / model.opt.timestep)))
             for k in range(n):
                 data.mocap_pos[mocap] = frm + (goal - frm) * (k + 1) / n
+                sim.step(1)
+                peak = max(peak, weld_force(model, data, eq))
+    if spin is not None:
+        theta, omega = spin
+        q0 = data.mocap_quat[mocap].copy()
+        dt = model.opt.timestep
+        for a, b in ((0.0, theta), (theta, -theta), (-theta, 0.0)):
+            n = max(1, int(round(abs(b - a) / omega / dt)))
+            for k in range(n):
+                ang = a + (b - a) * (k + 1) / n
+                rz = np.array([np.cos(ang / 2), 0.0, 0.0, np.sin(ang / 2)])
+                q = np.zeros(4)
+                mujoco.mju_mulQuat(q, rz, q0)
+                data.mocap_quat[mocap] = q
                 sim.step(1)
                 peak = max(peak, weld_force(model, data, eq))
     sim.step(int(round(hold / model.opt.timestep)))
