@@ -59,4 +59,3 @@ def test_pulls_per_harness_scales_the_pulls_with_the_bin():
     assert len(keys) == 2  # the share is part of the recipe's key
     with pytest.raises(ValidationError, match="pulls_per_harness"):
         ShuffleConfig(pulls_per_harness=0.0)
-

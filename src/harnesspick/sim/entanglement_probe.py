@@ -10,6 +10,7 @@ entanglement" when another harness rises with the target, as in the paper's Lift
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -32,7 +33,7 @@ class ProbeResult:
     target_weight: float
     wall_s: float
     sim_s: float
-    hand_end: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    hand_end: tuple[float, float, float]
     """m, world: where the probe hand ended (the weld's point on the target)."""
 
     @property
@@ -92,37 +93,29 @@ def lift_probe(
     coms0 = gt.coms()
     weight = float(gt.masses[tgt] * 9.81)
     start = data.mocap_pos[mocap].copy()
-    steps = int(round(lift_height / lift_speed / model.opt.timestep))
-    peak = 0.0
-    for k in range(steps):
-        data.mocap_pos[mocap] = start + [0, 0, lift_speed * model.opt.timestep * (k + 1)]
-        sim.step(1)
-        f = weld_force(model, data, eq)
-        peak = max(peak, f)
+    dt = model.opt.timestep
+    steps = int(round(lift_height / lift_speed / dt))
+    peak = drive_probe_hand(sim, eq, mocap, [start + [0, 0, lift_speed * dt * (k + 1)] for k in range(steps)])
     if path is not None:
-        here = data.mocap_pos[mocap].copy()
+        here = frm = start + [0, 0, lift_speed * dt * steps]  # where the lift left the hand
+        line: list[np.ndarray] = []
         for w in np.asarray(path, float).reshape(-1, 3):
             goal = here + w
-            frm = data.mocap_pos[mocap].copy()
-            n = max(1, int(round(float(np.linalg.norm(goal - frm)) / path_speed / model.opt.timestep)))
-            for k in range(n):
-                data.mocap_pos[mocap] = frm + (goal - frm) * (k + 1) / n
-                sim.step(1)
-                peak = max(peak, weld_force(model, data, eq))
+            n = max(1, int(round(float(np.linalg.norm(goal - frm)) / path_speed / dt)))
+            line += [frm + (goal - frm) * (k + 1) / n for k in range(n)]
+            frm = line[-1]
+        peak = max(peak, drive_probe_hand(sim, eq, mocap, line))
     if spin is not None:
         theta, omega = spin
-        q0 = data.mocap_quat[mocap].copy()
-        dt = model.opt.timestep
+        q0, turn = data.mocap_quat[mocap].copy(), []
         for a, b in ((0.0, theta), (theta, -theta), (-theta, 0.0)):
             n = max(1, int(round(abs(b - a) / omega / dt)))
             for k in range(n):
                 ang = a + (b - a) * (k + 1) / n
-                rz = np.array([np.cos(ang / 2), 0.0, 0.0, np.sin(ang / 2)])
                 q = np.zeros(4)
-                mujoco.mju_mulQuat(q, rz, q0)
-                data.mocap_quat[mocap] = q
-                sim.step(1)
-                peak = max(peak, weld_force(model, data, eq))
+                mujoco.mju_mulQuat(q, np.array([np.cos(ang / 2), 0.0, 0.0, np.sin(ang / 2)]), q0)
+                turn.append(q)
+        peak = max(peak, drive_probe_hand(sim, eq, mocap, quats=turn))
     sim.step(int(round(hold / model.opt.timestep)))
     final = weld_force(model, data, eq)
     dragged = [i for i in gt.raised_since(coms0, rise_threshold) if i != tgt]
@@ -144,6 +137,22 @@ def grasp_with_probe_hand(model: mujoco.MjModel, data: mujoco.MjData, body: int)
     model.eq_data[eq, 10] = 1.0  # torquescale
     data.eq_active[eq] = 1
     return eq, int(mocap)
+
+
+def drive_probe_hand(
+    sim: Simulation, eq: int, mocap: int, positions: Sequence[np.ndarray] = (), quats: Sequence[np.ndarray] = (),
+) -> float:
+    """Step the simulation once per setpoint of the probe hand (world positions, m, and/or orientations, wxyz; one
+    of them may be empty) and return the peak force its weld carried (N, :func:`weld_force`)."""
+    data, peak = sim.data, 0.0
+    for k in range(max(len(positions), len(quats))):
+        if len(positions):
+            data.mocap_pos[mocap] = positions[k]
+        if len(quats):
+            data.mocap_quat[mocap] = quats[k]
+        sim.step(1)
+        peak = max(peak, weld_force(sim.model, data, eq))
+    return peak
 
 
 def weld_force(model: mujoco.MjModel, data: mujoco.MjData, eq: int) -> float:

@@ -87,7 +87,7 @@ def shuffle_bin(layout: CellLayout, sb: SettledBin, cfg: ShuffleConfig, seed: in
 def _shuffle_once(layout: CellLayout, sb: SettledBin, cfg: ShuffleConfig, rng: np.random.Generator,
                   attempt: int) -> SettledBin:
     from harnesspick.sim.bin_filling import harness_qpos
-    from harnesspick.sim.entanglement_probe import grasp_with_probe_hand, probe_model, weld_force
+    from harnesspick.sim.entanglement_probe import drive_probe_hand, grasp_with_probe_hand, probe_model
 
     m = probe_model(layout, sb)
     d = mujoco.MjData(m)
@@ -107,7 +107,6 @@ def _shuffle_once(layout: CellLayout, sb: SettledBin, cfg: ShuffleConfig, rng: n
         eq, mocap = grasp_with_probe_hand(m, d, body)
         start = d.mocap_pos[mocap].copy()
         rise = max(0.0, top + cfg.above - float(start[2]))
-        peak = 0.0
         path = [start + [0.0, 0.0, cfg.speed * dt * (k + 1)] for k in range(int(round(rise / cfg.speed / dt)))]
         over = None
         if cfg.over_top:
@@ -118,10 +117,7 @@ def _shuffle_once(layout: CellLayout, sb: SettledBin, cfg: ShuffleConfig, rng: n
             here = path[-1] if path else start
             path += [here + (top_at - here) * (k + 1) / max(1, int(round(run / cfg.speed / dt)))
                      for k in range(max(1, int(round(run / cfg.speed / dt))))]
-        for target in path:
-            d.mocap_pos[mocap] = target
-            sim.step(1)
-            peak = max(peak, weld_force(m, d, eq))
+        peak = drive_probe_hand(sim, eq, mocap, path)
         d.eq_active[eq] = 0
         t = 0.0
         while t < cfg.settle and body_speeds(m, d, every).max() >= cfg.rest_speed:
